@@ -1,0 +1,142 @@
+"""Interactive bench session: operator commands between chunks of simulated time.
+
+The session itself is not paced; the caller (the server's live runner) advances it in
+small chunks at the wall-clock rate it wants.  Commands take effect at the next chunk
+and are bumpless (the kernel re-initialises the dyno PI on a mode change and rate-limits
+setpoints).  The overspeed trip lives in the kernel, never in the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from engine_core.config import LiveConfig
+from engine_core.errors import ConfigError
+from engine_core.plant import layout as L
+from engine_core.plant.bench import Bench
+from engine_core.plant.params import LimitParams, SensorParams
+from engine_core.simulation import events_from_flags
+
+LiveStatus = Literal["running", "succeeded", "tripped", "failed", "cancelled"]
+
+
+@dataclass
+class LiveCommand:
+    """The operator's current demands; ``None`` fields are left unchanged by :meth:`LiveSession.command`."""
+
+    throttle_deg: float
+    dyno_mode: str
+    setpoint_rpm: float
+    load_torque_nm: float
+
+
+@dataclass
+class LiveSession:
+    """A bench being operated live.  Create with :meth:`start`."""
+
+    config: LiveConfig
+    bench: Bench
+    demand: LiveCommand
+    status: LiveStatus = "running"
+    reason: str = ""
+    events: list[dict[str, Any]] = field(default_factory=list)
+    _blocks: list[np.ndarray] = field(default_factory=list)
+    _last_flags: int = 0
+
+    @classmethod
+    def start(cls, config: LiveConfig) -> LiveSession:
+        """A session in steady state at the config's initial operating point."""
+        bench = Bench(
+            config.plant.to_params(),
+            limits=LimitParams(**config.limits.model_dump()),
+            sensors=SensorParams(**config.noise.model_dump()),
+            throttle_deg=config.initial.throttle_deg,
+            speed_rpm=config.initial.speed_rpm,
+            mode=config.dyno.mode,
+            setpoint_ramp_rpm_per_s=config.dyno.ramp_rate_rpm_per_s,
+            seed=config.seed,
+        )
+        demand = LiveCommand(config.initial.throttle_deg, config.dyno.mode, config.dyno.setpoint_rpm, 0.0)
+        return cls(config=config, bench=bench, demand=demand)
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the next sample [s]."""
+        return self.bench.time_s
+
+    def command(
+        self,
+        *,
+        throttle_deg: float | None = None,
+        dyno_mode: str | None = None,
+        setpoint_rpm: float | None = None,
+        load_torque_nm: float | None = None,
+    ) -> LiveCommand:
+        """Change the operator's demands; raises :class:`ConfigError` naming a bad field."""
+        if self.status != "running":
+            raise ConfigError("session", f"the session is {self.status}; commands are not accepted")
+        checks = (
+            ("throttle_deg", throttle_deg, 0.0, 90.0),
+            ("setpoint_rpm", setpoint_rpm, 0.0, 8000.0),
+            ("load_torque_nm", load_torque_nm, -300.0, 300.0),
+        )
+        for name, value, lo, hi in checks:
+            if value is not None and not (np.isfinite(value) and lo <= value <= hi):
+                raise ConfigError(name, f"{value!r} is outside the allowed range {lo:g} to {hi:g}")
+        if dyno_mode is not None and dyno_mode not in L.MODE_NAMES:
+            raise ConfigError("dyno_mode", f"{dyno_mode!r} is not one of {sorted(L.MODE_NAMES)}")
+        d = self.demand
+        self.demand = LiveCommand(
+            d.throttle_deg if throttle_deg is None else float(throttle_deg),
+            d.dyno_mode if dyno_mode is None else dyno_mode,
+            d.setpoint_rpm if setpoint_rpm is None else float(setpoint_rpm),
+            d.load_torque_nm if load_torque_nm is None else float(load_torque_nm),
+        )
+        self.events.append({"time_s": self.time_s, "kind": "command", "message": str(self.demand)})
+        return self.demand
+
+    def advance(self, n_steps: int) -> np.ndarray:
+        """Simulate ``n_steps`` control periods under the current demand; returns the new rows."""
+        if self.status != "running":
+            return np.empty((0, L.N_CHANNELS))
+        remaining = int(round(self.config.max_duration_s / self.bench.dt_s)) - int(self.bench.state[L.S_STEP])
+        n = max(0, min(n_steps, remaining))
+        d = self.demand
+        rows, code = self.bench.advance(
+            np.full(n, d.throttle_deg),
+            np.full(n, L.MODE_NAMES[d.dyno_mode], dtype=np.int64),
+            np.full(n, d.setpoint_rpm),
+            np.full(n, d.load_torque_nm),
+        )
+        self._blocks.append(rows)
+        if len(rows):
+            t = rows[:, L.O_TIME]
+            new = events_from_flags(np.concatenate(([t[0] - 1.0], t)), np.concatenate(([self._last_flags], rows[:, L.O_FLAGS])))
+            self.events.extend(dict(e) for e in new if e["time_s"] >= rows[0, L.O_TIME])
+            self._last_flags = int(rows[-1, L.O_FLAGS])
+        if code == L.CODE_TRIPPED:
+            self.status = "tripped"
+            self.reason = f"overspeed trip at {rows[-1, L.O_TIME]:.3f} s: measured {rows[-1, L.O_SPEED_MEAS]:.0f} rpm"
+        elif code == L.CODE_NONFINITE:
+            self.status, self.reason = "failed", "non-finite simulator state (NaN or inf) detected"
+        elif n < n_steps:
+            self.status, self.reason = "succeeded", f"reached the session limit of {self.config.max_duration_s:g} s"
+        return rows
+
+    def stop(self, *, emergency: bool = False) -> None:
+        """End the session: a normal stop, or an emergency stop (throttle closed, fuel cut)."""
+        if self.status != "running":
+            return
+        if emergency:
+            self.bench.state[L.S_FUEL_CUT] = 1.0
+            self.status, self.reason = "cancelled", f"emergency stop by the operator at {self.time_s:.3f} s"
+            self.events.append({"time_s": self.time_s, "kind": "emergency_stop", "message": self.reason})
+        else:
+            self.status, self.reason = "succeeded", f"stopped by the operator at {self.time_s:.3f} s"
+
+    def rows(self) -> np.ndarray:
+        """Every row recorded so far, ``(n, N_CHANNELS)``."""
+        return np.concatenate(self._blocks) if self._blocks else np.empty((0, L.N_CHANNELS))

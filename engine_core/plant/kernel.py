@@ -1,0 +1,382 @@
+"""The compiled fixed-rate bench step loop (engine + DC dyno + shaft + dyno PI + limits).
+
+One call advances the bench over as many control periods as the input arrays are long
+and writes one output row per period.  Everything is flat float arithmetic on
+preallocated arrays (see :mod:`engine_core.plant.layout`), so a step allocates nothing.
+``run_kernel.py_func`` is the same source uncompiled; both give bit-identical results.
+
+Discretisation (plant.md §4d)
+-----------------------------
+* Armature current and shaft speed: exact zero-order-hold discretisation of the linear
+  part, ``[i, w]+ = Phi [i, w] + Gamma [V, T_e]``, with V and T_e held over the period.
+* Throttle actuator: exact first-order lag solution.
+* Manifold pressure: two linearly implicit midpoint sub-steps per period,
+  ``p+ = p + h f / (1 - h/2 df/dp)``, second order and A-stable, so the fast throttle
+  eigenvalue near Pi -> 1 (about -4700 1/s at WOT) needs no small step.
+* Boost pressure: exact first-order lag with the flow-dependent turbo time constant.
+* Induction-to-power delay: ring buffer of fuel per crank radian at the control rate,
+  read with linear interpolation at ``t - dtheta_ip / (6 N)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from engine_core.plant.engine import (
+    brake_torque,
+    cylinder_flow,
+    smoothstep,
+    table_lookup,
+    throttle_area_m2,
+    throttle_flow,
+)
+from engine_core.plant.layout import (
+    C_AFS_LAMBDA,
+    C_B,
+    C_BOOST_A0,
+    C_BOOST_A1,
+    C_DT_S,
+    C_ETC_DECAY,
+    C_FLANGE_ALPHA,
+    C_FLANGE_J,
+    C_FRIC_BMEP_COEF,
+    C_FUEL_CUT_RPM,
+    C_FUEL_RESUME_RPM,
+    C_GAM_IT,
+    C_GAM_IV,
+    C_GAM_WT,
+    C_GAM_WV,
+    C_IMAX,
+    C_IND_DEG,
+    C_K_LOSS,
+    C_KE,
+    C_KI,
+    C_KP,
+    C_KT,
+    C_MANIFOLD_GAIN,
+    C_MAX_DELAY_S,
+    C_OFF_DECAY,
+    C_OFF_GAIN,
+    C_P_AMB,
+    C_PEM_BOOST,
+    C_PEM_OFFSET,
+    C_PEM_PER_FLOW,
+    C_PHI_II,
+    C_PHI_IW,
+    C_PHI_WI,
+    C_PHI_WW,
+    C_Q_LHV_ETA,
+    C_QUANT_RPM,
+    C_R,
+    C_RC,
+    C_RESID_EXP,
+    C_RT_IM,
+    C_SP_RATE_RAD_S2,
+    C_SQRT_RT_IC,
+    C_TAB_DRPM,
+    C_TAB_RPM0,
+    C_TAU_TC0,
+    C_TAU_TC_MAX,
+    C_TAU_TC_MIN,
+    C_THR_CD,
+    C_THR_D,
+    C_THR_LEAK,
+    C_THR_MAX_DEG,
+    C_THR_PHI0,
+    C_TORQUE_PER_PA,
+    C_TRIP_RPM,
+    C_VBUS,
+    C_VD_M3,
+    C_W_TC0,
+    C_WARN_RPM,
+    CODE_NONFINITE,
+    CODE_OK,
+    CODE_TRIPPED,
+    FLAG_CURRENT_CLAMP,
+    FLAG_FUEL_CUT,
+    FLAG_OVERSPEED_WARNING,
+    FLAG_TRIP,
+    FLAG_VOLTAGE_CLAMP,
+    MODE_OFF,
+    MODE_SPEED,
+    MODE_TORQUE,
+    O_CURRENT,
+    O_FLAGS,
+    O_FLANGE,
+    O_LOAD,
+    O_MODE,
+    O_P_EM,
+    O_P_IC,
+    O_P_IM,
+    O_SETPOINT,
+    O_SPEED,
+    O_SPEED_ERR,
+    O_SPEED_MEAS,
+    O_T_DYNO,
+    O_T_FRIC,
+    O_T_IND,
+    O_T_PUMP,
+    O_THR,
+    O_THR_CMD,
+    O_TIME,
+    O_TORQUE,
+    O_V_CTRL,
+    O_VOLTAGE,
+    O_W_CYL,
+    O_W_TH,
+    S_BUF_INDEX,
+    S_CURRENT_A,
+    S_EXHAUST_FLOW_KG_S,
+    S_FLANGE_NM,
+    S_FUEL_CUT,
+    S_INTEGRAL_RAD,
+    S_P_IC_PA,
+    S_P_IM_PA,
+    S_PREV_MODE,
+    S_SETPOINT_RAD_S,
+    S_SPEED_RAD_S,
+    S_THROTTLE_DEG,
+    S_STEP,
+)
+
+RAD_S_TO_RPM = 30.0 / math.pi
+
+
+@njit(cache=True)
+def _manifold_rate(
+    p_im: float,
+    p_ic: float,
+    area: float,
+    p_em: float,
+    k_cyl: float,
+    c: np.ndarray,
+    psi_tab: np.ndarray,
+) -> tuple[float, float]:
+    """dp_im/dt [Pa/s] and its derivative with respect to p_im [1/s]."""
+    w_th, dw_th = throttle_flow(area, p_ic, p_im, c[C_SQRT_RT_IC], psi_tab)
+    w_cyl, dw_cyl = cylinder_flow(p_im, p_em, k_cyl, c[C_RC], c[C_RESID_EXP])
+    g = c[C_MANIFOLD_GAIN]
+    return g * (w_th - w_cyl), g * (dw_th - dw_cyl)
+
+
+@njit(cache=True)
+def run_kernel(
+    state: np.ndarray,
+    buf: np.ndarray,
+    c: np.ndarray,
+    psi_tab: np.ndarray,
+    cev_tab: np.ndarray,
+    boost_tab: np.ndarray,
+    fric_tab: np.ndarray,
+    throttle_cmd_deg: np.ndarray,
+    mode: np.ndarray,
+    setpoint_rpm: np.ndarray,
+    load_nm: np.ndarray,
+    speed_noise_rpm: np.ndarray,
+    flange_noise_nm: np.ndarray,
+    out: np.ndarray,
+) -> tuple[int, int]:
+    """Advance the bench ``len(throttle_cmd_deg)`` control periods in place.
+
+    Returns
+    -------
+    n_done, code
+        Rows written to ``out`` and a ``CODE_*`` status.  On a trip the tripping sample is
+        written and the loop stops; on a non-finite state nothing more is written.
+    """
+    n = throttle_cmd_deg.shape[0]
+    dt = c[C_DT_S]
+    h = 0.5 * dt
+    nbuf = buf.shape[0]
+    rpm0 = c[C_TAB_RPM0]
+    drpm = c[C_TAB_DRPM]
+    decay = c[C_ETC_DECAY]
+    decay_q1 = math.sqrt(math.sqrt(decay))
+    decay_q3 = decay_q1 * decay_q1 * decay_q1
+    k_cyl_per_cev = c[C_VD_M3] / (4.0 * math.pi * c[C_RT_IM] * (c[C_RC] - 1.0))
+    for k in range(n):
+        a = state[S_THROTTLE_DEG]
+        p_im = state[S_P_IM_PA]
+        p_ic = state[S_P_IC_PA]
+        cur = state[S_CURRENT_A]
+        w = state[S_SPEED_RAD_S]
+        if not (
+            math.isfinite(a)
+            and math.isfinite(p_im)
+            and math.isfinite(p_ic)
+            and math.isfinite(cur)
+            and math.isfinite(w)
+            and p_im > 0.0
+            and p_ic > 0.0
+        ):
+            return k, CODE_NONFINITE
+        rpm = w * RAD_S_TO_RPM
+        meas_rpm = rpm + speed_noise_rpm[k]
+        if c[C_QUANT_RPM] > 0.0:
+            meas_rpm = math.floor(meas_rpm / c[C_QUANT_RPM] + 0.5) * c[C_QUANT_RPM]
+        w_m = meas_rpm / RAD_S_TO_RPM
+        flags = 0
+        tripped = meas_rpm > c[C_TRIP_RPM]
+        if meas_rpm > c[C_WARN_RPM]:
+            flags |= FLAG_OVERSPEED_WARNING
+        fuel_cut = state[S_FUEL_CUT]
+        if rpm > c[C_FUEL_CUT_RPM]:
+            fuel_cut = 1.0
+        elif rpm < c[C_FUEL_RESUME_RPM]:
+            fuel_cut = 0.0
+        if tripped:
+            fuel_cut = 1.0
+            flags |= FLAG_TRIP
+        if fuel_cut > 0.0:
+            flags |= FLAG_FUEL_CUT
+
+        # Dyno setpoint: bumpless entry into speed mode, then rate limit.
+        m = mode[k]
+        integ = state[S_INTEGRAL_RAD]
+        sp = state[S_SETPOINT_RAD_S]
+        if m == MODE_SPEED and int(state[S_PREV_MODE]) != MODE_SPEED:
+            sp = w_m
+            integ = c[C_R] * cur / c[C_KI] if c[C_KI] > 0.0 else 0.0
+        target = setpoint_rpm[k] / RAD_S_TO_RPM
+        max_step = c[C_SP_RATE_RAD_S2] * dt
+        if max_step > 0.0:
+            sp += min(max(target - sp, -max_step), max_step)
+        else:
+            sp = target
+
+        # Engine algebra at the start of the period.
+        w_exh = state[S_EXHAUST_FLOW_KG_S]
+        p_em = c[C_P_AMB] + c[C_PEM_OFFSET] + c[C_PEM_PER_FLOW] * w_exh + c[C_PEM_BOOST] * max(p_ic - c[C_P_AMB], 0.0)
+        area = throttle_area_m2(a, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        w_th, _ = throttle_flow(area, p_ic, p_im, c[C_SQRT_RT_IC], psi_tab)
+        k_cyl = table_lookup(cev_tab, rpm, rpm0, drpm) * k_cyl_per_cev * max(w, 0.0)
+        w_cyl, _ = cylinder_flow(p_im, p_em, k_cyl, c[C_RC], c[C_RESID_EXP])
+        fuel_per_rad = 0.0
+        if fuel_cut == 0.0 and w > 1.0:
+            fuel_per_rad = w_cyl / (c[C_AFS_LAMBDA] * w)
+        widx = int(state[S_BUF_INDEX])
+        buf[widx] = fuel_per_rad
+        delay_s = min(c[C_IND_DEG] / (6.0 * max(rpm, 1.0)), c[C_MAX_DELAY_S])
+        pos = widx - delay_s / dt
+        j0 = math.floor(pos)
+        frac = pos - j0
+        i0 = int(j0) % nbuf
+        i1 = (i0 + 1) % nbuf
+        fuel_delayed = buf[i0] + frac * (buf[i1] - buf[i0])
+        t_e, t_ind, t_pump, t_fric = brake_torque(
+            fuel_delayed,
+            p_im,
+            p_em,
+            w,
+            table_lookup(fric_tab, rpm, rpm0, drpm),
+            c[C_Q_LHV_ETA],
+            c[C_TORQUE_PER_PA],
+            c[C_FRIC_BMEP_COEF],
+        )
+
+        # Dyno drive: PI speed control with back-emf bias, or torque control, or off.
+        t_cmd = load_nm[k]
+        e = sp - w_m
+        integ_new = integ
+        if m == MODE_SPEED:
+            integ_new = integ + e * dt
+            v_req = c[C_KE] * w_m + c[C_KP] * e + c[C_KI] * integ_new
+        elif m == MODE_TORQUE:
+            v_req = c[C_KE] * w_m - c[C_R] * t_cmd / c[C_KT]
+        else:
+            v_req = 0.0
+        if m != MODE_OFF:
+            vbus = c[C_VBUS]
+            v = min(max(v_req, -vbus), vbus)
+            free_i = c[C_PHI_II] * cur + c[C_PHI_IW] * w + c[C_GAM_IT] * t_e
+            i_next = free_i + c[C_GAM_IV] * v
+            if i_next > c[C_IMAX]:
+                v = (c[C_IMAX] - free_i) / c[C_GAM_IV]
+                flags |= FLAG_CURRENT_CLAMP
+            elif i_next < -c[C_IMAX]:
+                v = (-c[C_IMAX] - free_i) / c[C_GAM_IV]
+                flags |= FLAG_CURRENT_CLAMP
+            if v > vbus or v < -vbus:
+                v = min(max(v, -vbus), vbus)
+                flags |= FLAG_VOLTAGE_CLAMP
+            elif v_req > vbus or v_req < -vbus:
+                flags |= FLAG_VOLTAGE_CLAMP
+            if m == MODE_SPEED and v != v_req and e * (v_req - v) > 0.0:
+                integ_new = integ  # conditional integration (anti-windup)
+            i_next = free_i + c[C_GAM_IV] * v
+            w_next = c[C_PHI_WI] * cur + c[C_PHI_WW] * w + c[C_GAM_WV] * v + c[C_GAM_WT] * t_e
+        else:
+            v = 0.0
+            i_next = 0.0
+            w_next = c[C_OFF_DECAY] * w + c[C_OFF_GAIN] * t_e
+
+        # Air path over the period.
+        cmd = min(max(throttle_cmd_deg[k], 0.0), c[C_THR_MAX_DEG])
+        if tripped:
+            cmd = 0.0
+        a_q1 = cmd + (a - cmd) * decay_q1
+        a_q3 = cmd + (a - cmd) * decay_q3
+        a_next = cmd + (a - cmd) * decay
+        area1 = throttle_area_m2(a_q1, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        f1, j1 = _manifold_rate(p_im, p_ic, area1, p_em, k_cyl, c, psi_tab)
+        p_mid = p_im + h * f1 / (1.0 - 0.5 * h * min(j1, 0.0))
+        area3 = throttle_area_m2(a_q3, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        f3, j3 = _manifold_rate(p_mid, p_ic, area3, p_em, k_cyl, c, psi_tab)
+        p_im_next = p_mid + h * f3 / (1.0 - 0.5 * h * min(j3, 0.0))
+        demand = smoothstep((cmd - c[C_BOOST_A0]) / (c[C_BOOST_A1] - c[C_BOOST_A0]))
+        p_boost = table_lookup(boost_tab, rpm, rpm0, drpm)
+        p_ic_ss = c[C_P_AMB] + demand * (p_boost - c[C_P_AMB]) - c[C_K_LOSS] * w_th * w_th
+        w_exh_next = w_cyl + fuel_per_rad * w
+        tau_tc = c[C_TAU_TC0] * (c[C_W_TC0] / max(w_exh_next, 1e-6)) ** 0.7
+        tau_tc = min(max(tau_tc, c[C_TAU_TC_MIN]), c[C_TAU_TC_MAX])
+        p_ic_next = p_ic_ss + (p_ic - p_ic_ss) * math.exp(-dt / tau_tc)
+
+        flange_raw = t_e - c[C_FLANGE_J] * (w_next - w) / dt
+        flange = state[S_FLANGE_NM] + c[C_FLANGE_ALPHA] * (flange_raw - state[S_FLANGE_NM])
+
+        row = out[k]
+        row[O_TIME] = state[S_STEP] * dt
+        row[O_SPEED] = rpm
+        row[O_SPEED_MEAS] = meas_rpm
+        row[O_SETPOINT] = sp * RAD_S_TO_RPM
+        row[O_SPEED_ERR] = (sp - w_m) * RAD_S_TO_RPM
+        row[O_THR_CMD] = cmd
+        row[O_THR] = a
+        row[O_TORQUE] = t_e
+        row[O_T_IND] = t_ind
+        row[O_T_PUMP] = t_pump
+        row[O_T_FRIC] = t_fric
+        row[O_T_DYNO] = -c[C_KT] * cur
+        row[O_CURRENT] = cur
+        row[O_VOLTAGE] = v
+        row[O_V_CTRL] = v - c[C_KE] * w_m if m != MODE_OFF else 0.0
+        row[O_P_IM] = p_im * 1e-3
+        row[O_P_IC] = p_ic * 1e-3
+        row[O_P_EM] = p_em * 1e-3
+        row[O_W_TH] = w_th * 1e3
+        row[O_W_CYL] = w_cyl * 1e3
+        row[O_LOAD] = t_cmd if m == MODE_TORQUE else 0.0
+        row[O_FLANGE] = flange + flange_noise_nm[k]
+        row[O_MODE] = m
+        row[O_FLAGS] = flags
+        state[S_FUEL_CUT] = fuel_cut
+        if tripped:
+            state[S_PREV_MODE] = m
+            return k + 1, CODE_TRIPPED
+
+        state[S_THROTTLE_DEG] = a_next
+        state[S_P_IM_PA] = p_im_next
+        state[S_P_IC_PA] = p_ic_next
+        state[S_CURRENT_A] = i_next
+        state[S_SPEED_RAD_S] = w_next
+        state[S_INTEGRAL_RAD] = integ_new
+        state[S_SETPOINT_RAD_S] = sp
+        state[S_EXHAUST_FLOW_KG_S] = w_exh_next
+        state[S_STEP] += 1.0
+        state[S_FLANGE_NM] = flange
+        state[S_PREV_MODE] = m
+        state[S_BUF_INDEX] = (widx + 1) % nbuf
+    return n, CODE_OK

@@ -1,0 +1,78 @@
+"""One entry point for every run kind: ``execute(config) -> RunOutcome``.
+
+The CLI and the server's job runner call :func:`execute`; each kind's pipeline lives in
+its own module and reports progress, streams signal rows and honours cancellation
+through the same three callbacks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from engine_core.config import BenchConfig
+from engine_core.plant.layout import CHANNELS
+from engine_core.simulation import SimulationResult, simulate_bench
+
+RunStatus = Literal["succeeded", "failed", "cancelled", "tripped"]
+#: Called with the newest signal rows as named channels (each 1-D, same length).
+ChunkCallback = Callable[[dict[str, np.ndarray]], None]
+#: Called with the fraction done (0-1) and a short message.
+ProgressCallback = Callable[[float, str], None]
+CancelCheck = Callable[[], bool]
+
+_SIM_STATUS: dict[str, RunStatus] = {"ok": "succeeded", "tripped": "tripped", "failed": "failed", "cancelled": "cancelled"}
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What a run produced: status, signals (1 kHz, named, with units), summary, models."""
+
+    status: RunStatus
+    reason: str
+    channels: dict[str, np.ndarray]
+    units: dict[str, str]
+    summary: dict[str, Any] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    models: list[dict[str, Any]] = field(default_factory=list)
+
+
+def rows_to_channels(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Kernel output rows ``(n, N_CHANNELS)`` as named 1-D channels."""
+    return {name: rows[:, k] for k, (name, _) in enumerate(CHANNELS)}
+
+
+def outcome_from_simulation(result: SimulationResult) -> RunOutcome:
+    """A bench simulation result as a run outcome."""
+    summary: dict[str, Any] = dict(result.summary)
+    if result.trip_time_s is not None:
+        summary["trip_time_s"] = result.trip_time_s
+    return RunOutcome(
+        status=_SIM_STATUS[result.status],
+        reason=result.reason,
+        channels=result.channels,
+        units=result.units,
+        summary=summary,
+        events=[dict(e) for e in result.events],
+    )
+
+
+def execute(
+    config: BenchConfig,
+    *,
+    on_chunk: ChunkCallback | None = None,
+    on_progress: ProgressCallback | None = None,
+    should_cancel: CancelCheck | None = None,
+) -> RunOutcome:
+    """Run one validated config of any kind to completion (or trip, failure, cancel)."""
+
+    def chunk(rows: np.ndarray, fraction: float) -> None:
+        if on_chunk is not None:
+            on_chunk(rows_to_channels(rows))
+        if on_progress is not None:
+            on_progress(fraction, f"simulated {rows[-1, 0]:.1f} s" if len(rows) else "")
+
+    return outcome_from_simulation(simulate_bench(config, chunk_s=0.1, on_chunk=chunk, should_cancel=should_cancel))

@@ -1,0 +1,243 @@
+"""Run a bench config end to end: inputs from the config, chunked stepping, result.
+
+A run advances the :class:`~engine_core.plant.bench.Bench` in chunks so that a caller
+can report progress, stream rows and cancel between chunks; a chunk boundary changes
+nothing in the numbers (the noise streams and the kernel are chunk-invariant).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from engine_core import signals
+from engine_core.config import BenchConfig, LoadProfile, ThrottleSignal
+from engine_core.plant import layout as L
+from engine_core.plant.bench import Bench
+from engine_core.plant.params import LimitParams, SensorParams
+
+Status = Literal["ok", "tripped", "failed", "cancelled"]
+
+_FLAG_EVENTS = (
+    (L.FLAG_OVERSPEED_WARNING, "overspeed_warning", "measured speed above the overspeed warning threshold"),
+    (L.FLAG_VOLTAGE_CLAMP, "voltage_clamp", "dyno voltage at the bus limit"),
+    (L.FLAG_CURRENT_CLAMP, "current_clamp", "dyno current at its limit"),
+    (L.FLAG_FUEL_CUT, "fuel_cut", "fuel cut (rev limiter or trip)"),
+    (L.FLAG_TRIP, "trip", "overspeed trip: throttle closed, fuel cut, dyno braking"),
+)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Named channels on a common time base, plus status, events and a summary."""
+
+    time_s: np.ndarray
+    channels: dict[str, np.ndarray]
+    units: dict[str, str]
+    status: Status
+    reason: str = ""
+    trip_time_s: float | None = None
+    events: tuple[dict[str, object], ...] = ()
+    summary: dict[str, float] = field(default_factory=dict)
+
+
+class ThrottleController(Protocol):
+    """An external throttle controller: called once per control period with the last sample."""
+
+    def __call__(self, time_s: float, sample: np.ndarray) -> float: ...
+
+
+def throttle_signal(spec: ThrottleSignal, time_s: np.ndarray) -> np.ndarray:
+    """Throttle command [deg] of a throttle signal spec on ``time_s``."""
+    t = time_s
+    match spec.type:
+        case "constant":
+            return signals.constant(t, spec.value_deg)
+        case "steps":
+            return signals.steps(t, spec.initial_deg, spec.steps)
+        case "ramp":
+            return signals.ramp(t, spec.start_deg, spec.end_deg, spec.start_s, spec.end_s)
+        case "chirp":
+            return spec.offset_deg + signals.chirp(t, spec.amplitude_deg, spec.start_hz, spec.end_hz, spec.duration_s, spec.start_s)
+        case "multisine":
+            return spec.offset_deg + signals.multisine(
+                t, spec.amplitude_deg, spec.min_hz, spec.max_hz, spec.n_tones, spec.seed, spec.start_s
+            )
+        case "prbs":
+            return spec.offset_deg + signals.prbs(t, spec.amplitude_deg, spec.bit_time_s, spec.seed, spec.start_s)
+        case "table":
+            return signals.table(t, spec.points)
+    raise AssertionError(spec)
+
+
+def load_signal(spec: LoadProfile, time_s: np.ndarray) -> np.ndarray:
+    """Dyno torque command [Nm] (absorbed, positive brakes) of a load profile on ``time_s``."""
+    t = time_s
+    match spec.type:
+        case "constant":
+            return signals.constant(t, spec.torque_nm)
+        case "ramp":
+            return signals.ramp(t, spec.start_nm, spec.end_nm, spec.start_s, spec.end_s)
+        case "steps":
+            return signals.steps(t, spec.initial_nm, spec.steps)
+        case "sine":
+            return signals.sine(t, spec.offset_nm, spec.amplitude_nm, spec.frequency_hz, spec.start_s)
+        case "table":
+            return signals.table(t, spec.points)
+    raise AssertionError(spec)
+
+
+@dataclass(frozen=True)
+class BenchInputs:
+    """Per-period input arrays of a run."""
+
+    time_s: np.ndarray
+    throttle_cmd_deg: np.ndarray
+    mode: np.ndarray
+    setpoint_rpm: np.ndarray
+    load_torque_nm: np.ndarray
+
+
+def bench_inputs(config: BenchConfig, dt_s: float) -> BenchInputs:
+    """Sample every open-loop input of a bench config at the control rate."""
+    n = int(round(config.duration_s / dt_s))
+    t = np.arange(n) * dt_s
+    mode = np.full(n, L.MODE_NAMES[config.dyno.mode], dtype=np.int64)
+    setpoint = np.full(n, config.dyno.setpoint_rpm)
+    for ev in sorted(config.dyno.events, key=lambda e: e.time_s):
+        later = t >= ev.time_s
+        if ev.mode is not None:
+            mode[later] = L.MODE_NAMES[ev.mode]
+        if ev.setpoint_rpm is not None:
+            setpoint[later] = ev.setpoint_rpm
+    return BenchInputs(t, throttle_signal(config.throttle, t), mode, setpoint, load_signal(config.dyno.load, t))
+
+
+def make_bench(config: BenchConfig) -> Bench:
+    """The bench of a config, in steady state at its initial operating point."""
+    return Bench(
+        config.plant.to_params(),
+        limits=LimitParams(**config.limits.model_dump()),
+        sensors=SensorParams(**config.noise.model_dump()),
+        throttle_deg=config.initial.throttle_deg,
+        speed_rpm=config.initial.speed_rpm,
+        mode=config.dyno.mode,
+        load_torque_nm=float(load_signal(config.dyno.load, np.zeros(1))[0]),
+        setpoint_ramp_rpm_per_s=config.dyno.ramp_rate_rpm_per_s,
+        seed=config.seed,
+    )
+
+
+def events_from_flags(time_s: np.ndarray, flags: np.ndarray) -> tuple[dict[str, object], ...]:
+    """Onsets of each limit flag as events ``{time_s, kind, message}``, in time order."""
+    f = flags.astype(np.int64)
+    events: list[dict[str, object]] = []
+    for bit, kind, message in _FLAG_EVENTS:
+        on = (f & bit) != 0
+        onsets = np.flatnonzero(on & ~np.concatenate(([False], on[:-1])))
+        events.extend({"time_s": float(time_s[k]), "kind": kind, "message": message} for k in onsets)
+    events.sort(key=lambda e: float(e["time_s"]))  # type: ignore[arg-type]
+    return tuple(events)
+
+
+def result_from_rows(rows: np.ndarray, status: Status, reason: str, trip_time_s: float | None = None) -> SimulationResult:
+    """Wrap kernel output rows as a :class:`SimulationResult` with events and summary."""
+    channels = {name: np.ascontiguousarray(rows[:, k]) for k, (name, _) in enumerate(L.CHANNELS)}
+    t = channels["time_s"]
+    summary: dict[str, float] = {"n_samples": float(len(t)), "duration_s": float(len(t)) * 1e-3}
+    if len(t):
+        last = slice(max(0, len(t) - 1000), len(t))
+        summary.update(
+            final_speed_rpm=float(channels["speed_rpm"][-1]),
+            max_speed_rpm=float(channels["speed_rpm"].max()),
+            min_speed_rpm=float(channels["speed_rpm"].min()),
+            max_abs_speed_error_rpm=float(np.abs(channels["speed_error_rpm"]).max()),
+            mean_engine_torque_last_1s_nm=float(channels["engine_torque_nm"][last].mean()),
+            mean_dyno_torque_last_1s_nm=float(channels["dyno_torque_nm"][last].mean()),
+            max_engine_torque_nm=float(channels["engine_torque_nm"].max()),
+        )
+    return SimulationResult(
+        time_s=t,
+        channels=channels,
+        units=dict(L.CHANNEL_UNITS),
+        status=status,
+        reason=reason,
+        trip_time_s=trip_time_s,
+        events=events_from_flags(t, channels["flags"]) if len(t) else (),
+        summary=summary,
+    )
+
+
+def _status_of(code: int, rows: np.ndarray) -> tuple[Status, str, float | None]:
+    if code == L.CODE_TRIPPED:
+        t_trip = float(rows[-1, L.O_TIME])
+        rpm = float(rows[-1, L.O_SPEED_MEAS])
+        return "tripped", f"overspeed trip at {t_trip:.3f} s: measured {rpm:.0f} rpm", t_trip
+    if code == L.CODE_NONFINITE:
+        return "failed", "non-finite simulator state (NaN or inf) detected", None
+    return "ok", "", None
+
+
+def simulate_bench(
+    config: BenchConfig,
+    *,
+    chunk_s: float = 1.0,
+    on_chunk: Callable[[np.ndarray, float], None] | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    controller: ThrottleController | None = None,
+) -> SimulationResult:
+    """Simulate a bench config.
+
+    Parameters
+    ----------
+    config
+        A validated bench config.
+    chunk_s
+        Simulated time per chunk [s] between callbacks.
+    on_chunk
+        Called after each chunk with its output rows and the fraction done (0-1].
+    should_cancel
+        Polled between chunks; a true answer ends the run with status ``cancelled``.
+    controller
+        External throttle controller; when given it replaces the config's throttle
+        signal and the bench is stepped one period at a time.
+    """
+    bench = make_bench(config)
+    inputs = bench_inputs(config, bench.dt_s)
+    n = len(inputs.time_s)
+    step = 1 if controller is not None else max(1, int(round(chunk_s / bench.dt_s)))
+    report_every = max(1, int(round(chunk_s / bench.dt_s)))
+    blocks: list[np.ndarray] = []
+    code, k = L.CODE_OK, 0
+    status: Status = "ok"
+    reason, trip_time = "", None
+    last_sample = np.zeros(L.N_CHANNELS)
+    pending: list[np.ndarray] = []
+    while k < n:
+        sl = slice(k, min(n, k + step))
+        throttle = inputs.throttle_cmd_deg[sl]
+        if controller is not None:
+            throttle = np.array([controller(float(inputs.time_s[k]), last_sample)])
+        rows, code = bench.advance(throttle, inputs.mode[sl], inputs.setpoint_rpm[sl], inputs.load_torque_nm[sl])
+        blocks.append(rows)
+        pending.append(rows)
+        if len(rows):
+            last_sample = rows[-1]
+        k += len(rows)
+        if code != L.CODE_OK:
+            status, reason, trip_time = _status_of(code, rows if len(rows) else last_sample[None, :])
+            break
+        if k % report_every == 0 or k >= n:
+            if on_chunk is not None:
+                on_chunk(np.concatenate(pending) if len(pending) > 1 else pending[0], k / n)
+            pending = []
+            if should_cancel is not None and should_cancel():
+                status, reason = "cancelled", f"cancelled at {k * bench.dt_s:.3f} s"
+                break
+    if pending and on_chunk is not None and status != "cancelled":
+        on_chunk(np.concatenate(pending), k / n)
+    all_rows = np.concatenate(blocks) if blocks else np.empty((0, L.N_CHANNELS))
+    return result_from_rows(all_rows, status, reason, trip_time)

@@ -1,0 +1,56 @@
+"""Run-config validation (field named, range given) and bit-for-bit reproducibility."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine_core.config import parse_run_config
+from engine_core.errors import ConfigError
+from engine_core.simulation import simulate_bench
+
+CHIRP_NOISY = {
+    "kind": "bench",
+    "duration_s": 3.0,
+    "throttle": {"type": "chirp", "offset_deg": 5.0, "amplitude_deg": 1.0, "start_hz": 0.1, "end_hz": 10.0, "duration_s": 2.5},
+    "noise": {"speed_noise_rpm": 0.5, "flange_noise_nm": 0.3},
+    "seed": 3,
+}
+
+
+def test_same_config_and_seed_give_identical_results() -> None:
+    a = simulate_bench(parse_run_config(CHIRP_NOISY))
+    b = simulate_bench(parse_run_config(CHIRP_NOISY), chunk_s=0.037)  # chunking must not matter
+    for name in a.channels:
+        assert np.array_equal(a.channels[name], b.channels[name]), name
+    c = simulate_bench(parse_run_config({**CHIRP_NOISY, "seed": 4}))
+    assert not np.array_equal(a.channels["speed_measured_rpm"], c.channels["speed_measured_rpm"])
+
+
+@pytest.mark.parametrize(
+    ("doc", "field", "fragment"),
+    [
+        ({"duration_s": -1.0}, "duration_s", "greater than 0"),
+        ({"throttle": {"type": "constant", "value_deg": 95.0}}, "throttle.value_deg", "90"),
+        ({"throttle": {"type": "chirp", "end_hz": 600.0}}, "throttle.end_hz", "500"),
+        ({"duration_s": float("nan")}, "duration_s", "finite"),
+        ({"duration_s": 5000.0}, "duration_s", "maximum run duration"),
+        ({"throttle": {"type": "chirp", "offset_deg": 1.0, "amplitude_deg": 2.0}}, "throttle", "0-90"),
+        ({"limits": {"overspeed_warning_rpm": 6500.0}}, "limits", "below"),
+        ({"dyno": {"mode": "brake"}}, "dyno.mode", "speed"),
+        ({"bogus": 1}, "bogus", "not permitted"),
+    ],
+)
+def test_invalid_configs_name_the_field(doc: dict, field: str, fragment: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "bench", **doc}, max_duration_s=600.0)
+    assert exc.value.field == field
+    assert fragment in exc.value.message
+
+
+def test_unknown_kind_is_rejected() -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "teleport"})
+    assert exc.value.field == "kind"
+    assert "bench" in exc.value.message
+    assert isinstance(exc.value, ValueError)
