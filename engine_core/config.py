@@ -285,10 +285,7 @@ def _field_path(doc: Any, loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     node = doc
     for part in loc:
-        if isinstance(node, dict) and part in node:
-            parts.append(str(part))
-            node = node[part]
-        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+        if (isinstance(node, dict) and part in node) or (isinstance(node, list) and isinstance(part, int) and part < len(node)):
             parts.append(str(part))
             node = node[part]
         elif isinstance(node, dict) and part in (node.get("kind"), node.get("type")):

@@ -102,15 +102,16 @@ class LiveSession:
         """Simulate ``n_steps`` control periods under the current demand; returns the new rows."""
         if self.status != "running":
             return np.empty((0, L.N_CHANNELS))
-        remaining = int(round(self.config.max_duration_s / self.bench.dt_s)) - int(self.bench.state[L.S_STEP])
+        remaining = round(self.config.max_duration_s / self.bench.dt_s) - int(self.bench.state[L.S_STEP])
         n = max(0, min(n_steps, remaining))
         d = self.demand
-        rows, code = self.bench.advance(
+        block, code = self.bench.advance(
             np.full(n, d.throttle_deg),
             np.full(n, L.MODE_NAMES[d.dyno_mode], dtype=np.int64),
             np.full(n, d.setpoint_rpm),
             np.full(n, d.load_torque_nm),
         )
+        rows = block.T
         self._blocks.append(rows)
         if len(rows):
             t = rows[:, L.O_TIME]
@@ -138,5 +139,5 @@ class LiveSession:
             self.status, self.reason = "succeeded", f"stopped by the operator at {self.time_s:.3f} s"
 
     def rows(self) -> np.ndarray:
-        """Every row recorded so far, ``(n, N_CHANNELS)``."""
+        """Every sample recorded so far, sample-major ``(n, N_CHANNELS)``."""
         return np.concatenate(self._blocks) if self._blocks else np.empty((0, L.N_CHANNELS))

@@ -13,7 +13,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from engine_core.config import BenchConfig
+from engine_core.config import AnyRunConfig, BenchConfig
+from engine_core.errors import ConfigError
 from engine_core.plant.layout import CHANNELS
 from engine_core.simulation import SimulationResult, simulate_bench
 
@@ -41,8 +42,13 @@ class RunOutcome:
 
 
 def rows_to_channels(rows: np.ndarray) -> dict[str, np.ndarray]:
-    """Kernel output rows ``(n, N_CHANNELS)`` as named 1-D channels."""
+    """Sample-major rows ``(n, N_CHANNELS)`` as named 1-D channels."""
     return {name: rows[:, k] for k, (name, _) in enumerate(CHANNELS)}
+
+
+def block_to_channels(block: np.ndarray) -> dict[str, np.ndarray]:
+    """A channel-major block ``(N_CHANNELS, n)`` as named 1-D channels (views)."""
+    return {name: block[k] for k, (name, _) in enumerate(CHANNELS)}
 
 
 def outcome_from_simulation(result: SimulationResult) -> RunOutcome:
@@ -61,18 +67,26 @@ def outcome_from_simulation(result: SimulationResult) -> RunOutcome:
 
 
 def execute(
-    config: BenchConfig,
+    config: AnyRunConfig,
     *,
     on_chunk: ChunkCallback | None = None,
     on_progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
 ) -> RunOutcome:
-    """Run one validated config of any kind to completion (or trip, failure, cancel)."""
+    """Run one validated config of any batch kind to completion (or trip, failure, cancel).
 
-    def chunk(rows: np.ndarray, fraction: float) -> None:
+    Raises
+    ------
+    ConfigError
+        For ``kind = "live"``: live sessions are driven by :class:`engine_core.live.LiveSession`.
+    """
+    if not isinstance(config, BenchConfig):
+        raise ConfigError("kind", f"{config.kind!r} runs are interactive; use engine_core.live.LiveSession")
+
+    def chunk(block: np.ndarray, fraction: float) -> None:
         if on_chunk is not None:
-            on_chunk(rows_to_channels(rows))
+            on_chunk(block_to_channels(block))
         if on_progress is not None:
-            on_progress(fraction, f"simulated {rows[-1, 0]:.1f} s" if len(rows) else "")
+            on_progress(fraction, f"simulated {block[0, -1]:.1f} s")
 
     return outcome_from_simulation(simulate_bench(config, chunk_s=0.1, on_chunk=chunk, should_cancel=should_cancel))

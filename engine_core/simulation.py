@@ -103,7 +103,7 @@ class BenchInputs:
 
 def bench_inputs(config: BenchConfig, dt_s: float) -> BenchInputs:
     """Sample every open-loop input of a bench config at the control rate."""
-    n = int(round(config.duration_s / dt_s))
+    n = round(config.duration_s / dt_s)
     t = np.arange(n) * dt_s
     mode = np.full(n, L.MODE_NAMES[config.dyno.mode], dtype=np.int64)
     setpoint = np.full(n, config.dyno.setpoint_rpm)
@@ -143,9 +143,9 @@ def events_from_flags(time_s: np.ndarray, flags: np.ndarray) -> tuple[dict[str, 
     return tuple(events)
 
 
-def result_from_rows(rows: np.ndarray, status: Status, reason: str, trip_time_s: float | None = None) -> SimulationResult:
-    """Wrap kernel output rows as a :class:`SimulationResult` with events and summary."""
-    channels = {name: np.ascontiguousarray(rows[:, k]) for k, (name, _) in enumerate(L.CHANNELS)}
+def result_from_block(block: np.ndarray, status: Status, reason: str, trip_time_s: float | None = None) -> SimulationResult:
+    """Wrap a channel-major kernel output block as a :class:`SimulationResult`."""
+    channels = {name: block[k] for k, (name, _) in enumerate(L.CHANNELS)}
     t = channels["time_s"]
     summary: dict[str, float] = {"n_samples": float(len(t)), "duration_s": float(len(t)) * 1e-3}
     if len(t):
@@ -171,11 +171,10 @@ def result_from_rows(rows: np.ndarray, status: Status, reason: str, trip_time_s:
     )
 
 
-def _status_of(code: int, rows: np.ndarray) -> tuple[Status, str, float | None]:
+def _status_of(code: int, last: np.ndarray) -> tuple[Status, str, float | None]:
     if code == L.CODE_TRIPPED:
-        t_trip = float(rows[-1, L.O_TIME])
-        rpm = float(rows[-1, L.O_SPEED_MEAS])
-        return "tripped", f"overspeed trip at {t_trip:.3f} s: measured {rpm:.0f} rpm", t_trip
+        t_trip = float(last[L.O_TIME])
+        return "tripped", f"overspeed trip at {t_trip:.3f} s: measured {float(last[L.O_SPEED_MEAS]):.0f} rpm", t_trip
     if code == L.CODE_NONFINITE:
         return "failed", "non-finite simulator state (NaN or inf) detected", None
     return "ok", "", None
@@ -198,46 +197,47 @@ def simulate_bench(
     chunk_s
         Simulated time per chunk [s] between callbacks.
     on_chunk
-        Called after each chunk with its output rows and the fraction done (0-1].
+        Called after each chunk with its channel-major ``(N_CHANNELS, m)`` block and the
+        fraction done (0-1].
     should_cancel
         Polled between chunks; a true answer ends the run with status ``cancelled``.
     controller
-        External throttle controller; when given it replaces the config's throttle
-        signal and the bench is stepped one period at a time.
+        External throttle controller, called once per period with the previous sample
+        (channel vector); it replaces the config's throttle signal.
     """
     bench = make_bench(config)
     inputs = bench_inputs(config, bench.dt_s)
     n = len(inputs.time_s)
-    step = 1 if controller is not None else max(1, int(round(chunk_s / bench.dt_s)))
-    report_every = max(1, int(round(chunk_s / bench.dt_s)))
-    blocks: list[np.ndarray] = []
-    code, k = L.CODE_OK, 0
+    out = np.empty((L.N_CHANNELS, n))
+    chunk = max(1, round(chunk_s / bench.dt_s))
     status: Status = "ok"
     reason, trip_time = "", None
-    last_sample = np.zeros(L.N_CHANNELS)
-    pending: list[np.ndarray] = []
+    k = 0
+    throttle = inputs.throttle_cmd_deg
+    if controller is not None:
+        throttle = throttle.copy()
     while k < n:
-        sl = slice(k, min(n, k + step))
-        throttle = inputs.throttle_cmd_deg[sl]
-        if controller is not None:
-            throttle = np.array([controller(float(inputs.time_s[k]), last_sample)])
-        rows, code = bench.advance(throttle, inputs.mode[sl], inputs.setpoint_rpm[sl], inputs.load_torque_nm[sl])
-        blocks.append(rows)
-        pending.append(rows)
-        if len(rows):
-            last_sample = rows[-1]
-        k += len(rows)
+        end = min(n, k + chunk)
+        if controller is None:
+            block, code = bench.advance(throttle[k:end], inputs.mode[k:end], inputs.setpoint_rpm[k:end],
+                                        inputs.load_torque_nm[k:end], out, k)
+            done = block.shape[1]
+        else:
+            done, code = 0, L.CODE_OK
+            while k + done < end and code == L.CODE_OK:
+                j = k + done
+                previous = out[:, j - 1] if j > 0 else np.full(L.N_CHANNELS, np.nan)
+                throttle[j] = controller(float(inputs.time_s[j]), previous)
+                step, code = bench.advance(throttle[j:j + 1], inputs.mode[j:j + 1], inputs.setpoint_rpm[j:j + 1],
+                                           inputs.load_torque_nm[j:j + 1], out, j)
+                done += step.shape[1]
+        k += done
+        if on_chunk is not None and done:
+            on_chunk(out[:, k - done:k], k / n)
         if code != L.CODE_OK:
-            status, reason, trip_time = _status_of(code, rows if len(rows) else last_sample[None, :])
+            status, reason, trip_time = _status_of(code, out[:, k - 1] if k else np.zeros(L.N_CHANNELS))
             break
-        if k % report_every == 0 or k >= n:
-            if on_chunk is not None:
-                on_chunk(np.concatenate(pending) if len(pending) > 1 else pending[0], k / n)
-            pending = []
-            if should_cancel is not None and should_cancel():
-                status, reason = "cancelled", f"cancelled at {k * bench.dt_s:.3f} s"
-                break
-    if pending and on_chunk is not None and status != "cancelled":
-        on_chunk(np.concatenate(pending), k / n)
-    all_rows = np.concatenate(blocks) if blocks else np.empty((0, L.N_CHANNELS))
-    return result_from_rows(all_rows, status, reason, trip_time)
+        if should_cancel is not None and should_cancel() and k < n:
+            status, reason = "cancelled", f"cancelled at {k * bench.dt_s:.3f} s"
+            break
+    return result_from_block(out[:, :k], status, reason, trip_time)

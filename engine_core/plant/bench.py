@@ -293,6 +293,8 @@ class Bench:
         mode: np.ndarray,
         setpoint_rpm: np.ndarray,
         load_torque_nm: np.ndarray,
+        out: np.ndarray | None = None,
+        offset: int = 0,
     ) -> tuple[np.ndarray, int]:
         """Run ``len(throttle_cmd_deg)`` control periods.
 
@@ -302,18 +304,22 @@ class Bench:
             Inputs per period, float64.
         mode : ndarray of int64, shape (n,)
             Dyno mode per period (``layout.MODE_*``).
+        out : ndarray, shape (N_CHANNELS, n_total), optional
+            Channel-major array to write into from column ``offset``; allocated if absent.
 
         Returns
         -------
-        rows, code
-            ``(n_done, N_CHANNELS)`` output rows and the kernel's ``CODE_*`` status.
+        block, code
+            The written ``(N_CHANNELS, n_done)`` block (a view of ``out``) and the kernel's
+            ``CODE_*`` status.
         """
         n = throttle_cmd_deg.shape[0]
-        out = np.empty((n, L.N_CHANNELS))
+        if out is None:
+            out, offset = np.empty((L.N_CHANNELS, n)), 0
         noise = self.sensors.speed_noise_rpm
-        speed_noise = noise * self._speed_rng.standard_normal(n) if noise > 0 else np.zeros(n)
+        speed_noise: np.ndarray = noise * self._speed_rng.standard_normal(n) if noise > 0 else np.zeros(n)
         fnoise = self.sensors.flange_noise_nm
-        flange_noise = fnoise * self._flange_rng.standard_normal(n) if fnoise > 0 else np.zeros(n)
+        flange_noise: np.ndarray = fnoise * self._flange_rng.standard_normal(n) if fnoise > 0 else np.zeros(n)
         t = self.tables
         n_done, code = run_kernel(
             self.state,
@@ -330,5 +336,6 @@ class Bench:
             speed_noise,
             flange_noise,
             out,
+            offset,
         )
-        return out[:n_done], int(code)
+        return out[:, offset : offset + n_done], int(code)

@@ -15,6 +15,7 @@ from numba import njit
 
 from engine_core.plant.params import EngineParams
 
+
 def critical_pressure_ratio(gamma: float) -> float:
     """Pressure ratio below which the throttle orifice is choked, ``(2/(g+1))^(g/(g-1))``."""
     return float((2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0)))

@@ -35,7 +35,6 @@ from engine_core.plant.engine import (
 )
 from engine_core.plant.layout import (
     C_AFS_LAMBDA,
-    C_B,
     C_BOOST_A0,
     C_BOOST_A1,
     C_DT_S,
@@ -138,8 +137,8 @@ from engine_core.plant.layout import (
     S_PREV_MODE,
     S_SETPOINT_RAD_S,
     S_SPEED_RAD_S,
-    S_THROTTLE_DEG,
     S_STEP,
+    S_THROTTLE_DEG,
 )
 
 RAD_S_TO_RPM = 30.0 / math.pi
@@ -178,13 +177,17 @@ def run_kernel(
     speed_noise_rpm: np.ndarray,
     flange_noise_nm: np.ndarray,
     out: np.ndarray,
+    offset: int,
 ) -> tuple[int, int]:
     """Advance the bench ``len(throttle_cmd_deg)`` control periods in place.
+
+    ``out`` is channel-major, ``(N_CHANNELS, n_total)``; period ``k`` is written to column
+    ``offset + k``, so a whole run fills one array and each channel is a contiguous row.
 
     Returns
     -------
     n_done, code
-        Rows written to ``out`` and a ``CODE_*`` status.  On a trip the tripping sample is
+        Samples written and a ``CODE_*`` status.  On a trip the tripping sample is
         written and the loop stops; on a non-finite state nothing more is written.
     """
     n = throttle_cmd_deg.shape[0]
@@ -337,31 +340,31 @@ def run_kernel(
         flange_raw = t_e - c[C_FLANGE_J] * (w_next - w) / dt
         flange = state[S_FLANGE_NM] + c[C_FLANGE_ALPHA] * (flange_raw - state[S_FLANGE_NM])
 
-        row = out[k]
-        row[O_TIME] = state[S_STEP] * dt
-        row[O_SPEED] = rpm
-        row[O_SPEED_MEAS] = meas_rpm
-        row[O_SETPOINT] = sp * RAD_S_TO_RPM
-        row[O_SPEED_ERR] = (sp - w_m) * RAD_S_TO_RPM
-        row[O_THR_CMD] = cmd
-        row[O_THR] = a
-        row[O_TORQUE] = t_e
-        row[O_T_IND] = t_ind
-        row[O_T_PUMP] = t_pump
-        row[O_T_FRIC] = t_fric
-        row[O_T_DYNO] = -c[C_KT] * cur
-        row[O_CURRENT] = cur
-        row[O_VOLTAGE] = v
-        row[O_V_CTRL] = v - c[C_KE] * w_m if m != MODE_OFF else 0.0
-        row[O_P_IM] = p_im * 1e-3
-        row[O_P_IC] = p_ic * 1e-3
-        row[O_P_EM] = p_em * 1e-3
-        row[O_W_TH] = w_th * 1e3
-        row[O_W_CYL] = w_cyl * 1e3
-        row[O_LOAD] = t_cmd if m == MODE_TORQUE else 0.0
-        row[O_FLANGE] = flange + flange_noise_nm[k]
-        row[O_MODE] = m
-        row[O_FLAGS] = flags
+        col = offset + k
+        out[O_TIME, col] = state[S_STEP] * dt
+        out[O_SPEED, col] = rpm
+        out[O_SPEED_MEAS, col] = meas_rpm
+        out[O_SETPOINT, col] = sp * RAD_S_TO_RPM
+        out[O_SPEED_ERR, col] = (sp - w_m) * RAD_S_TO_RPM
+        out[O_THR_CMD, col] = cmd
+        out[O_THR, col] = a
+        out[O_TORQUE, col] = t_e
+        out[O_T_IND, col] = t_ind
+        out[O_T_PUMP, col] = t_pump
+        out[O_T_FRIC, col] = t_fric
+        out[O_T_DYNO, col] = -c[C_KT] * cur
+        out[O_CURRENT, col] = cur
+        out[O_VOLTAGE, col] = v
+        out[O_V_CTRL, col] = v - c[C_KE] * w_m if m != MODE_OFF else 0.0
+        out[O_P_IM, col] = p_im * 1e-3
+        out[O_P_IC, col] = p_ic * 1e-3
+        out[O_P_EM, col] = p_em * 1e-3
+        out[O_W_TH, col] = w_th * 1e3
+        out[O_W_CYL, col] = w_cyl * 1e3
+        out[O_LOAD, col] = t_cmd if m == MODE_TORQUE else 0.0
+        out[O_FLANGE, col] = flange + flange_noise_nm[k]
+        out[O_MODE, col] = m
+        out[O_FLAGS, col] = flags
         state[S_FUEL_CUT] = fuel_cut
         if tripped:
             state[S_PREV_MODE] = m

@@ -121,7 +121,7 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
         sol = solve_ivp(rhs, (t0, t0 + dt), x, method="Radau", rtol=rtol, atol=[1e-9, 1e-4, 1e-4, 1e-7, 1e-9], dense_output=True)
         for tt in np.linspace(t0, t0 + dt, 5)[1:]:
             y = sol.sol(tt)
-            w_th, w_cyl, _, _ = algebra(y[0], y[1], y[2], y[4])
+            _w_th, w_cyl, _, _ = algebra(y[0], y[1], y[2], y[4])
             hist_t.append(float(tt))
             hist_fuel.append(w_cyl / (c[L.C_AFS_LAMBDA] * y[4]))
         x = sol.y[:, -1]

@@ -17,14 +17,14 @@ def test_fast_kernel_matches_reference_integration_on_a_throttle_step() -> None:
     cmd = np.where(np.arange(n) < 100, 5.0, 10.0)
     bench = Bench(throttle_deg=5.0)
     ref = reference_speed_mode(bench, cmd, 2000.0)
-    rows, code = bench.advance(cmd, np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n))
+    block, code = bench.advance(cmd, np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n))
     assert code == L.CODE_OK
     # Tolerances (measured 0.22 rpm, 0.0045 kPa, 0.0084 Nm, 1.4 A): the kernel holds T_e over
     # each 1 ms and samples the fuel history at 1 kHz; the reference integrates both continuously.
-    assert np.max(np.abs(rows[:, L.O_SPEED] - ref["speed_rpm"])) < 0.5
-    assert np.max(np.abs(rows[:, L.O_P_IM] - ref["manifold_pressure_kpa"])) < 0.05
-    assert np.max(np.abs(rows[:, L.O_TORQUE] - ref["engine_torque_nm"])) < 0.05
-    assert np.max(np.abs(rows[:, L.O_CURRENT] - ref["dyno_current_a"])) < 3.0
+    assert np.max(np.abs(block[L.O_SPEED] - ref["speed_rpm"])) < 0.5
+    assert np.max(np.abs(block[L.O_P_IM] - ref["manifold_pressure_kpa"])) < 0.05
+    assert np.max(np.abs(block[L.O_TORQUE] - ref["engine_torque_nm"])) < 0.05
+    assert np.max(np.abs(block[L.O_CURRENT] - ref["dyno_current_a"])) < 3.0
 
 
 def test_compiled_and_uncompiled_kernel_are_bit_identical() -> None:
@@ -33,10 +33,10 @@ def test_compiled_and_uncompiled_kernel_are_bit_identical() -> None:
     outs = []
     for fn in (run_kernel, run_kernel.py_func):
         b = Bench(throttle_deg=5.0)
-        out = np.empty((n, L.N_CHANNELS))
+        out = np.empty((L.N_CHANNELS, n))
         t = b.tables
         fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, cmd,
-           np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n), np.zeros(n), np.zeros(n), out)
+           np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n), np.zeros(n), np.zeros(n), out, 0)
         outs.append(out)
     assert np.array_equal(outs[0], outs[1])
 

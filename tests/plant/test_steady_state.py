@@ -61,8 +61,8 @@ def test_kernel_stays_at_the_solved_equilibrium(throttle_deg: float, speed_rpm: 
     assume(abs(current_a) < 440.0)
     assume(0.239 * speed_rpm * np.pi / 30.0 + 16.95e-3 * current_a < 95.0)
     n = 300
-    rows, code = bench.advance(np.full(n, throttle_deg), np.ones(n, dtype=np.int64), np.full(n, speed_rpm), np.zeros(n))
+    block, code = bench.advance(np.full(n, throttle_deg), np.ones(n, dtype=np.int64), np.full(n, speed_rpm), np.zeros(n))
     assert code == 0
-    assert np.ptp(rows[:, 1]) < 0.05  # rpm
-    assert np.ptp(rows[:, 15]) < 0.05  # kPa; boost lag may settle by a few Pa
-    assert np.ptp(rows[:, 7]) < 0.05  # Nm
+    assert np.ptp(block[1]) < 0.05  # rpm
+    assert np.ptp(block[15]) < 0.05  # kPa; boost lag may settle by a few Pa
+    assert np.ptp(block[7]) < 0.05  # Nm
