@@ -317,9 +317,13 @@ class Bench:
         if out is None:
             out, offset = np.empty((L.N_CHANNELS, n)), 0
         noise = self.sensors.speed_noise_rpm
-        speed_noise: np.ndarray = noise * self._speed_rng.standard_normal(n) if noise > 0 else np.zeros(n)
+        speed_noise = np.zeros(n)
+        if noise > 0:
+            speed_noise = noise * np.asarray(self._speed_rng.standard_normal(n))
         fnoise = self.sensors.flange_noise_nm
-        flange_noise: np.ndarray = fnoise * self._flange_rng.standard_normal(n) if fnoise > 0 else np.zeros(n)
+        flange_noise = np.zeros(n)
+        if fnoise > 0:
+            flange_noise = fnoise * np.asarray(self._flange_rng.standard_normal(n))
         t = self.tables
         n_done, code = run_kernel(
             self.state,
