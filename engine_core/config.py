@@ -273,9 +273,57 @@ class LiveConfig(RunBase):
     limits: LimitsConfig = Field(default_factory=LimitsConfig)
 
 
-RunConfig = Annotated[BenchConfig | LiveConfig, Field(discriminator="kind")]
-AnyRunConfig = BenchConfig | LiveConfig
-RUN_KINDS: tuple[str, ...] = ("bench", "live")
+class ExcitationConfig(Strict):
+    """Throttle excitation of an identification record, added to the operating-point throttle.
+
+    ``amplitude_deg = None`` picks the amplitude per operating point so the torque swing is
+    about ±12 Nm: the static gain falls from ~13 Nm/deg at 3-5 deg to ~5 Nm/deg at 10 deg
+    (plant.md §4a), so one fixed amplitude would either starve 10 deg of signal or drive
+    3-5 deg across its nonlinearity.
+    """
+
+    type: Literal["chirp", "multisine", "prbs"] = "chirp"
+    amplitude_deg: Annotated[float, Field(gt=0.0, le=10.0)] | None = None
+    start_hz: FrequencyHz = 0.1
+    end_hz: FrequencyHz = 10.0
+    duration_s: Annotated[float, Field(ge=2.0, le=600.0)] = 20.0
+    n_tones: Annotated[int, Field(ge=1, le=200)] = 30
+    bit_time_s: Annotated[float, Field(ge=0.002, le=10.0)] = 0.05
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+
+
+class IdentificationConfig(RunBase):
+    """Closed-loop identification (paper §3-4): dyno holds the speed, the throttle is excited."""
+
+    kind: Literal["identification"] = "identification"
+    speed_rpm: Annotated[float, Field(ge=800.0, le=3500.0, description="dyno speed reference [rpm], 800-3500")] = 2000.0
+    throttle_deg: Annotated[float, Field(ge=1.0, le=30.0, description="operating-point throttle [deg], 1-30")] = 5.0
+    excitation: ExcitationConfig = Field(default_factory=ExcitationConfig)
+    validation: list[Literal["chirp", "steps"]] = Field(default_factory=lambda: ["chirp", "steps"], max_length=2)
+    methods: list[Literal["ss", "narx", "hw", "tf"]] = Field(default_factory=lambda: ["ss", "narx", "hw", "tf"], min_length=1, max_length=4)
+    output: Literal["reconstructed", "flange"] = "reconstructed"
+    filter_order: Annotated[int, Field(ge=1, le=8)] = 2
+    filter_cutoff_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 15.0
+    # 50 Hz: the 30 ms torque delay then spans the na = nb = 2 regressors (at 200 Hz it is
+    # 6 samples and falls outside them); measured HW 98.1 % vs 95.8 % (100 Hz) held-out fit.
+    decimate_to_hz: Annotated[float, Field(ge=20.0, le=1000.0)] = 50.0
+    ss_order: Annotated[int, Field(ge=1, le=8)] = 2
+    max_settle_s: Annotated[float, Field(ge=0.5, le=120.0)] = 30.0
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+
+    @model_validator(mode="after")
+    def _sweep(self) -> IdentificationConfig:
+        if self.excitation.end_hz <= self.excitation.start_hz:
+            raise ValueError("excitation.end_hz must exceed excitation.start_hz")
+        if self.excitation.end_hz >= 0.4 * self.decimate_to_hz:
+            raise ValueError(f"excitation.end_hz must stay below 0.4 x decimate_to_hz = {0.4 * self.decimate_to_hz:g} Hz")
+        return self
+
+
+RunConfig = Annotated[BenchConfig | LiveConfig | IdentificationConfig, Field(discriminator="kind")]
+AnyRunConfig = BenchConfig | LiveConfig | IdentificationConfig
+RUN_KINDS: tuple[str, ...] = ("bench", "live", "identification")
 
 _adapter: pydantic.TypeAdapter[Any] = pydantic.TypeAdapter(RunConfig)
 
@@ -333,7 +381,10 @@ def parse_run_config(doc: Any, *, max_duration_s: float = DEFAULT_MAX_DURATION_S
 
 def check_run_limits(config: AnyRunConfig, *, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> None:
     """Checks that depend on settings rather than on the schema (the run-length cap)."""
-    name = "max_duration_s" if isinstance(config, LiveConfig) else "duration_s"
-    value = float(getattr(config, name))
+    if isinstance(config, IdentificationConfig):
+        name, value = "excitation.duration_s", config.excitation.duration_s * (1 + len(config.validation))
+    else:
+        name = "max_duration_s" if isinstance(config, LiveConfig) else "duration_s"
+        value = float(getattr(config, name))
     if value > max_duration_s:
         raise ConfigError(name, f"{value:g} s exceeds the maximum run duration of {max_duration_s:g} s")

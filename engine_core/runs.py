@@ -13,9 +13,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from engine_core.config import AnyRunConfig, BenchConfig
+from engine_core.config import AnyRunConfig, BenchConfig, IdentificationConfig
 from engine_core.errors import ConfigError
-from engine_core.plant.layout import CHANNELS
+from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
 from engine_core.simulation import SimulationResult, simulate_bench
 
 RunStatus = Literal["succeeded", "failed", "cancelled", "tripped"]
@@ -80,6 +80,8 @@ def execute(
     ConfigError
         For ``kind = "live"``: live sessions are driven by :class:`engine_core.live.LiveSession`.
     """
+    if isinstance(config, IdentificationConfig):
+        return _execute_identification(config, on_progress=on_progress, should_cancel=should_cancel)
     if not isinstance(config, BenchConfig):
         raise ConfigError("kind", f"{config.kind!r} runs are interactive; use engine_core.live.LiveSession")
 
@@ -90,3 +92,27 @@ def execute(
             on_progress(fraction, f"simulated {block[0, -1]:.1f} s")
 
     return outcome_from_simulation(simulate_bench(config, chunk_s=0.1, on_chunk=chunk, should_cancel=should_cancel))
+
+
+def _execute_identification(
+    config: IdentificationConfig,
+    *,
+    on_progress: ProgressCallback | None,
+    should_cancel: CancelCheck | None,
+) -> RunOutcome:
+    from engine_core.errors import EngineCoreError
+    from engine_core.identification.experiment import run_identification
+
+    try:
+        res = run_identification(config, on_progress=on_progress, should_cancel=should_cancel)
+    except EngineCoreError as exc:
+        return RunOutcome(status="failed", reason=str(exc), channels={}, units={})
+    units = {**CHANNEL_UNITS, "torque_reconstructed_nm": "Nm", "torque_true_filtered_nm": "Nm"}
+    return RunOutcome(
+        status="cancelled" if res["cancelled"] else "succeeded",
+        reason="cancelled by request" if res["cancelled"] else "",
+        channels=res["channels"],
+        units={k: units.get(k, "-") for k in res["channels"]},
+        summary=res["summary"],
+        models=res["models"],
+    )
