@@ -299,8 +299,8 @@ class IdentificationConfig(RunBase):
     speed_rpm: Annotated[float, Field(ge=800.0, le=3500.0, description="dyno speed reference [rpm], 800-3500")] = 2000.0
     throttle_deg: Annotated[float, Field(ge=1.0, le=30.0, description="operating-point throttle [deg], 1-30")] = 5.0
     excitation: ExcitationConfig = Field(default_factory=ExcitationConfig)
-    validation: list[Literal["chirp", "steps"]] = Field(default_factory=lambda: ["chirp", "steps"], max_length=2)
-    methods: list[Literal["ss", "narx", "hw", "tf"]] = Field(default_factory=lambda: ["ss", "narx", "hw", "tf"], min_length=1, max_length=4)
+    validation: list[Literal["chirp", "steps"]] = Field(default=["chirp", "steps"], max_length=2)
+    methods: list[Literal["ss", "narx", "hw", "tf"]] = Field(default=["ss", "narx", "hw", "tf"], min_length=1, max_length=4)
     output: Literal["reconstructed", "flange"] = "reconstructed"
     filter_order: Annotated[int, Field(ge=1, le=8)] = 2
     filter_cutoff_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 15.0

@@ -96,7 +96,7 @@ def run_record(config: IdentificationConfig, kind: str, amplitude: float, lowpas
     else:
         raise DataError(f"the bench did not settle within max_settle_s = {config.max_settle_s:g} s")
     settle_time = bench.time_s
-    n = int(round(config.excitation.duration_s / bench.dt_s))
+    n = round(config.excitation.duration_s / bench.dt_s)
     t = np.arange(n) * bench.dt_s
     throttle = config.throttle_deg + _excitation(config, kind, t, amplitude)
     block, code = bench.advance(throttle, np.ones(n, dtype=np.int64), np.full(n, config.speed_rpm), np.zeros(n))
@@ -187,10 +187,11 @@ def run_identification(
         for name, (uv, yv) in held_out.items():
             ud, yd = decimate(uv, factor), decimate(yv, factor)
             entry[f"fit_percent_{name}"] = fit_percent(yd, model.simulate(ud))
-        if hasattr(model, "zeros"):
-            entry["zeros"] = [[float(np.real(z)), float(np.imag(z))] for z in model.zeros]
-            entry["poles"] = [[float(np.real(p)), float(np.imag(p))] for p in model.poles]
-            entry["minimum_phase"] = bool(model.is_minimum_phase)
+        zeros, poles = getattr(model, "zeros", None), getattr(model, "poles", None)
+        if zeros is not None and poles is not None:
+            entry["zeros"] = [[float(np.real(z)), float(np.imag(z))] for z in zeros]
+            entry["poles"] = [[float(np.real(p)), float(np.imag(p))] for p in poles]
+            entry["minimum_phase"] = bool(getattr(model, "is_minimum_phase", False))
         summary["methods"][method] = entry
         models.append({"name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm", "method": method, "model": model.to_dict()})
     summary["elapsed_s"] = time.perf_counter() - t_start
