@@ -1,0 +1,211 @@
+"""Layer 1: in-process client, exact JSON assertions, fresh SQLite per test."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from fastapi.testclient import TestClient
+
+from engine_core.config import RUN_KINDS
+from engine_core.plant.layout import CHANNELS
+from tests.server.conftest import wait_terminal
+
+ERROR_KEYS = {"status", "code", "message", "field"}
+
+
+def assert_error(resp, status: int, code: str, field: str | None) -> dict:
+    assert resp.status_code == status, resp.text
+    body = resp.json()
+    assert set(body) == {"error"}
+    assert set(body["error"]) == ERROR_KEYS
+    assert body["error"]["status"] == status
+    assert body["error"]["code"] == code
+    assert body["error"]["field"] == field
+    assert isinstance(body["error"]["message"], str) and body["error"]["message"]
+    return body["error"]
+
+
+def test_health_and_meta(client: TestClient) -> None:
+    assert client.get("/api/health").json() == {"status": "ok", "workers_ready": True, "active_jobs": 0, "live_sessions": 0}
+    meta = client.get("/api/meta").json()
+    assert meta["run_kinds"] == list(RUN_KINDS)
+    assert meta["channels"] == [{"name": n, "unit": u} for n, u in CHANNELS]
+    assert meta["limits"]["max_run_duration_s"] == 120.0
+    r = client.get(meta["plotly_url"])
+    assert r.status_code == 200 and "immutable" in r.headers["cache-control"]
+    assert client.get("/favicon.ico").headers["content-type"] == "image/x-icon"
+
+
+def test_create_get_list(client: TestClient) -> None:
+    r = client.post("/api/runs", json={"kind": "bench", "duration_s": 2.0, "label": "warm idle", "seed": 7})
+    assert r.status_code == 201
+    created = r.json()
+    rid = created["id"]
+    assert created == {"id": rid, "kind": "bench", "status": "queued", "url": f"/api/runs/{rid}", "stream_url": f"/api/runs/{rid}/stream"}
+    run = wait_terminal(client, rid)
+    assert run["status"] == "succeeded"
+    assert run["reason"] == ""
+    assert run["label"] == "warm idle" and run["seed"] == 7 and run["notes"] == ""
+    assert run["n_samples"] == 2000 and run["sim_duration_s"] == pytest.approx(2.0)
+    assert run["progress"] == 1.0
+    assert run["config"]["duration_s"] == 2.0 and run["config"]["kind"] == "bench"
+    assert run["code_version"].startswith("0.1.0")
+    assert run["summary"]["n_samples"] == 2000
+    assert run["models"] == [] and run["live"] is None
+    assert run["started_at"] and run["finished_at"] and run["wall_duration_s"] > 0
+    listing = client.get("/api/runs").json()
+    assert listing["total"] == 1 and listing["limit"] == 50 and listing["offset"] == 0
+    assert listing["items"][0]["id"] == rid
+
+
+def test_list_filters_sort_pagination_and_annotation(client: TestClient) -> None:
+    ids = []
+    for k, d in enumerate([1.0, 3.0, 2.0]):
+        ids.append(client.post("/api/runs", json={"kind": "bench", "duration_s": d, "label": f"run-{k}"}).json()["id"])
+    for rid in ids:
+        wait_terminal(client, rid)
+    by_duration = [r["id"] for r in client.get("/api/runs", params={"sort": "duration"}).json()["items"]]
+    assert by_duration == [ids[0], ids[2], ids[1]]
+    newest_first = [r["id"] for r in client.get("/api/runs").json()["items"]]
+    assert newest_first == ids[::-1]
+    page = client.get("/api/runs", params={"limit": 1, "offset": 1, "sort": "created_at"}).json()
+    assert [r["id"] for r in page["items"]] == [ids[1]] and page["total"] == 3
+    r = client.patch(f"/api/runs/{ids[2]}", json={"label": "dyno sweep", "notes": "baseline 100% fuel"})
+    assert r.status_code == 200 and r.json()["label"] == "dyno sweep" and r.json()["notes"] == "baseline 100% fuel"
+    found = client.get("/api/runs", params={"q": "sweep"}).json()
+    assert [x["id"] for x in found["items"]] == [ids[2]]
+    assert client.get("/api/runs", params={"q": "baseline 100%"}).json()["total"] == 1
+    assert client.get("/api/runs", params={"q": "_"}).json()["total"] == 0
+    assert client.get("/api/runs", params={"status": "succeeded", "kind": "bench"}).json()["total"] == 3
+    assert client.get("/api/runs", params={"kind": "live"}).json()["total"] == 0
+    assert client.get("/api/runs", params={"created_after": "2999-01-01T00:00:00Z"}).json()["total"] == 0
+
+
+def test_signals_decimation_keeps_peaks_and_exports(client: TestClient) -> None:
+    doc = {"kind": "bench", "duration_s": 4.0, "throttle": {"type": "steps", "initial_deg": 5.0, "steps": [[1.0, 15.0], [2.0, 5.0]]}}
+    rid = client.post("/api/runs", json=doc).json()["id"]
+    assert wait_terminal(client, rid)["status"] == "succeeded"
+    full = client.get(f"/api/runs/{rid}/signals", params={"channels": "engine_torque_nm", "max_points": 1_000_000}).json()
+    assert full["n_samples"] == 4000 and not full["decimated"] and len(full["t"]) == 4000
+    dec = client.get(f"/api/runs/{rid}/signals", params={"channels": "engine_torque_nm,speed_rpm", "max_points": 100}).json()
+    assert dec["decimated"] and len(dec["t"]) <= 100 and dec["source"] == "stored"
+    assert dec["units"] == {"engine_torque_nm": "Nm", "speed_rpm": "rpm"}
+    torque = np.asarray(full["channels"]["engine_torque_nm"])
+    # min/max buckets keep the extremes exactly (float32 storage is the only rounding)
+    assert max(dec["channels"]["engine_torque_nm"]) == pytest.approx(torque.max(), rel=1e-6)
+    assert min(dec["channels"]["engine_torque_nm"]) == pytest.approx(torque.min(), rel=1e-6)
+    win = client.get(f"/api/runs/{rid}/signals", params={"channels": "speed_rpm", "t0": 1.0, "t1": 1.5}).json()
+    assert win["n_samples"] == 501 and win["t"][0] == pytest.approx(1.0) and win["t"][-1] == pytest.approx(1.5)
+
+    csv = client.get(f"/api/runs/{rid}/export.csv")
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    lines = csv.text.splitlines()
+    assert lines[0].split(",")[:3] == ["time_s [s]", "speed_rpm [rpm]", "speed_measured_rpm [rpm]"]
+    assert len(lines) == 4001
+
+    pqr = client.get(f"/api/runs/{rid}/export.parquet")
+    table = pq.read_table(io.BytesIO(pqr.content))
+    assert table.num_rows == 4000 and table.column_names == [n for n, _ in CHANNELS]
+    meta = table.schema.metadata
+    assert json.loads(meta[b"enginebench.config"])["throttle"]["steps"] == [[1.0, 15.0], [2.0, 5.0]]
+    assert meta[b"enginebench.engine_core_version"] == b"0.1.0"
+    assert table.schema.field("speed_rpm").metadata == {b"unit": b"rpm"}
+
+
+def test_rerun_reproduces_signals(client: TestClient) -> None:
+    doc = {"kind": "bench", "duration_s": 2.0, "seed": 11, "noise": {"speed_noise_rpm": 5.0, "flange_noise_nm": 1.0},
+           "throttle": {"type": "prbs", "offset_deg": 8.0, "amplitude_deg": 2.0, "seed": 3}}
+    first = client.post("/api/runs", json=doc).json()["id"]
+    wait_terminal(client, first)
+    r = client.post(f"/api/runs/{first}/rerun")
+    assert r.status_code == 201
+    second = r.json()["id"]
+    rerun = wait_terminal(client, second)
+    assert rerun["rerun_of"] == first and rerun["status"] == "succeeded"
+    a = client.get(f"/api/runs/{first}/signals", params={"max_points": 1_000_000}).json()
+    b = client.get(f"/api/runs/{second}/signals", params={"max_points": 1_000_000}).json()
+    assert a["channels"] == b["channels"] and a["t"] == b["t"]
+    assert np.std(a["channels"]["speed_measured_rpm"]) > 0  # the noise is really there
+
+
+def test_delete_run(client: TestClient) -> None:
+    rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.5}).json()["id"]
+    wait_terminal(client, rid)
+    assert client.delete(f"/api/runs/{rid}").status_code == 204
+    assert_error(client.get(f"/api/runs/{rid}"), 404, "not_found", "id")
+
+
+def test_models_empty(client: TestClient) -> None:
+    assert client.get("/api/models").json() == {"items": [], "total": 0}
+    assert_error(client.get("/api/models/nope"), 404, "not_found", "id")
+
+
+# --- the error shape, for every kind of error ----------------------------------------------
+def test_error_404_unknown_run(client: TestClient) -> None:
+    for path in ("/api/runs/nope", "/api/runs/nope/signals", "/api/runs/nope/export.csv"):
+        assert_error(client.get(path), 404, "not_found", "id")
+    assert_error(client.post("/api/runs/nope/cancel"), 404, "not_found", "id")
+    assert_error(client.get("/api/no-such-route"), 404, "not_found", None)
+
+
+def test_error_422_config_names_field_and_range(client: TestClient) -> None:
+    err = assert_error(client.post("/api/runs", json={"kind": "bench", "initial": {"throttle_deg": 120}}), 422, "invalid_config",
+                       "initial.throttle_deg")
+    assert "90" in err["message"]
+    err = assert_error(client.post("/api/runs", json={"kind": "bench", "duration_s": 500}), 422, "invalid_config", "duration_s")
+    assert "120" in err["message"]
+    assert_error(client.post("/api/runs", json={"duration_s": 1}), 422, "invalid_config", "kind")
+    err = assert_error(client.post("/api/runs", json={"kind": "warp"}), 422, "invalid_config", "kind")
+    assert "bench" in err["message"]
+    assert_error(client.post("/api/runs", content=b"{not json", headers={"content-type": "application/json"}), 422, "invalid",
+                 "<body>")
+
+
+def test_error_422_request_validation(client: TestClient) -> None:
+    err = assert_error(client.get("/api/runs", params={"limit": 0}), 422, "invalid_request", "limit")
+    assert "1" in err["message"]
+    assert_error(client.get("/api/runs", params={"sort": "sideways"}), 422, "invalid_request", "sort")
+    assert_error(client.patch("/api/runs/x", json={"label": "a" * 500}), 422, "invalid_request", "label")
+    rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2}).json()["id"]
+    wait_terminal(client, rid)
+    assert_error(client.get(f"/api/runs/{rid}/signals", params={"channels": "speed_rpm,warp_factor"}), 422, "invalid", "channels")
+
+
+def test_error_409_state_conflicts(client: TestClient) -> None:
+    rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2}).json()["id"]
+    wait_terminal(client, rid)
+    assert_error(client.post(f"/api/runs/{rid}/cancel"), 409, "conflict", "status")
+    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 10}), 409, "conflict", "kind")
+    assert_error(client.post(f"/api/runs/{rid}/lease"), 409, "conflict", "kind")
+
+
+def test_error_413_oversized_body(client: TestClient, settings) -> None:
+    big = json.dumps({"kind": "bench", "label": "x" * (settings.max_body_bytes + 10)})
+    assert_error(client.post("/api/runs", content=big, headers={"content-type": "application/json"}), 413, "payload_too_large",
+                 None)
+
+
+def test_live_session_in_process(client: TestClient) -> None:
+    rid = client.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0, "max_duration_s": 60}).json()["id"]
+    assert client.get(f"/api/runs/{rid}").json()["status"] == "running"
+    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 10}), 409, "conflict", "X-Lease-Token")
+    lease = client.post(f"/api/runs/{rid}/lease").json()
+    assert lease["expires_in_s"] == 30.0
+    assert_error(client.post(f"/api/runs/{rid}/lease"), 409, "conflict", "X-Lease-Token")  # someone else
+    assert client.post(f"/api/runs/{rid}/lease", headers={"X-Lease-Token": lease["token"]}).json()["token"] == lease["token"]
+    hdr = {"X-Lease-Token": lease["token"]}
+    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 95}, headers=hdr), 422, "invalid_request",
+                 "throttle_deg")
+    d = client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 12.5}, headers=hdr).json()
+    assert d == {"throttle_deg": 12.5, "dyno_mode": "speed", "setpoint_rpm": 2000.0, "load_torque_nm": 0.0}
+    assert client.get(f"/api/runs/{rid}").json()["live"] == {"lease_held": True, "demand": d}
+    assert client.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
+    run = wait_terminal(client, rid)
+    assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator")
+    assert any(e["kind"] == "command" for e in run["events"])
+    sig = client.get(f"/api/runs/{rid}/signals", params={"channels": "throttle_command_deg"}).json()
+    assert sig["source"] == "stored" and sig["n_samples"] == run["n_samples"] > 0, (run, sig)
