@@ -100,3 +100,19 @@ def test_torque_mode_steady_speed_balances_load() -> None:
     omega = ch["speed_rpm"][-1] * np.pi / 30.0
     assert ch["engine_torque_nm"][-1] == pytest.approx(ch["dyno_torque_nm"][-1] + 0.089 * omega, abs=0.1)
     assert ch["speed_rpm"][-1] == pytest.approx(2000.0, abs=60.0)
+
+
+def test_external_throttle_controller_hook() -> None:
+    """A controller returning a constant reproduces the constant-throttle run exactly, and
+    a P controller on speed sees the previous sample (one-period computation delay)."""
+    cfg = {"duration_s": 1.0, "throttle": {"type": "constant", "value_deg": 7.0}}
+    plain = _run(cfg)
+    seen: list[float] = []
+
+    def constant(time_s: float, previous: np.ndarray) -> float:
+        seen.append(float(previous[L.O_TIME]))
+        return 7.0
+
+    hooked = simulate_bench(parse_run_config({"kind": "bench", **cfg}), controller=constant)
+    assert np.array_equal(plain.channels["speed_rpm"], hooked.channels["speed_rpm"])
+    assert np.isnan(seen[0]) and seen[1] == 0.0 and seen[-1] == pytest.approx(0.998)
