@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import pydantic
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from engine_core.errors import ConfigError
 from engine_core.plant import params as P
@@ -171,9 +171,13 @@ class DynoConfig(Strict):
 
 
 class InitialConfig(Strict):
-    """Operating point the run starts from, in steady state."""
+    """Operating point the run starts from, in steady state.
 
-    throttle_deg: ThrottleDeg = 5.0
+    ``throttle_deg = None`` starts at the throttle signal's value at t = 0, so a run
+    begins without a start-up transient.
+    """
+
+    throttle_deg: ThrottleDeg | None = None
     speed_rpm: Annotated[float, Field(ge=100.0, le=8000.0, description="initial speed [rpm], 100-8000")] = 2000.0
 
 
@@ -321,9 +325,94 @@ class IdentificationConfig(RunBase):
         return self
 
 
-RunConfig = Annotated[BenchConfig | LiveConfig | IdentificationConfig, Field(discriminator="kind")]
-AnyRunConfig = BenchConfig | LiveConfig | IdentificationConfig
-RUN_KINDS: tuple[str, ...] = ("bench", "live", "identification")
+class DobConfig(Strict):
+    """Disturbance-observer settings (paper §7)."""
+
+    q_cutoff_hz: Annotated[float, Field(gt=0.0, le=100.0, description="Q filter cutoff [Hz]")] = 5.0
+    q_order: Annotated[int, Field(ge=1, le=8)] | None = None
+    model: Literal["single", "scheduled"] = "single"
+
+
+ControllerKind = Literal["fixed_pid", "gain_scheduled", "gain_scheduled_dob", "gain_scheduled_dob_measured"]
+#: The paper's load ramps (§6): 10 -> 70 Nm and 70 -> 10 Nm in 10 s, after 2 s at the start load.
+PAPER_RAMP_UP = RampLoad(type="ramp", start_nm=10.0, end_nm=70.0, start_s=2.0, end_s=12.0)
+PAPER_RAMP_DOWN = RampLoad(type="ramp", start_nm=70.0, end_nm=10.0, start_s=2.0, end_s=12.0)
+
+
+class CruiseDesignConfig(Strict):
+    """How the cruise controllers are designed: scheduling points, robustness bound, DOB."""
+
+    speed_rpm: Annotated[float, Field(ge=800.0, le=3500.0)] = 2000.0
+    schedule_throttle_deg: list[Annotated[float, Field(ge=1.0, le=30.0)]] = Field(default=[3.0, 5.0, 10.0], min_length=1, max_length=6)
+    fixed_throttle_deg: Annotated[float, Field(ge=1.0, le=30.0)] = 5.0
+    ms_max: Annotated[float, Field(ge=1.05, le=4.0, description="sensitivity-peak bound of every tuned loop")] = 1.5
+    derivative: bool = True
+    off_grid_rule: Literal["clamp", "extrapolate"] = "clamp"
+    dob: DobConfig = Field(default_factory=DobConfig)
+    max_throttle_deg: Annotated[float, Field(gt=1.0, le=74.0)] = 30.0
+    throttle_rate_deg_per_s: Annotated[float, Field(gt=0.0, le=10_000.0)] = 200.0
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+
+    @model_validator(mode="after")
+    def _points(self) -> CruiseDesignConfig:
+        if any(b <= a for a, b in zip(self.schedule_throttle_deg, self.schedule_throttle_deg[1:], strict=False)):
+            raise ValueError("schedule_throttle_deg must increase strictly")
+        return self
+
+
+class CruiseConfig(RunBase, CruiseDesignConfig):
+    """Cruise control (paper §6-7): dyno in torque mode applies the load, throttle holds the speed."""
+
+    kind: Literal["cruise"] = "cruise"
+    duration_s: Annotated[float, Field(gt=0.0, le=600.0)] = 30.0
+    load: LoadProfile = Field(default_factory=lambda: PAPER_RAMP_UP)
+    controllers: list[ControllerKind] = Field(default=["fixed_pid", "gain_scheduled", "gain_scheduled_dob"], min_length=1, max_length=4)
+    band_rpm: Annotated[float, Field(gt=0.0, le=500.0, description="recovery band around the reference [rpm]")] = 5.0
+
+    @field_validator("load")
+    @classmethod
+    def _envelope(cls, load: Any, info: ValidationInfo) -> Any:
+        import numpy as np
+
+        from engine_core.simulation import load_signal
+
+        duration = float(info.data.get("duration_s", 30.0))
+        plant = info.data.get("plant") or PlantConfig()
+        torque = load_signal(load, np.arange(0.0, duration, 1e-3))
+        limit = plant.dyno.torque_constant_nm_per_a * plant.dyno.current_limit_a
+        if np.max(np.abs(torque)) > limit:
+            raise ValueError(f"load reaches {np.max(np.abs(torque)):.1f} Nm; the dyno's envelope is ±{limit:.1f} Nm (Kt x current limit)")
+        return load
+
+
+class ValidationConfig(RunBase):
+    """Closed-loop validation (paper §5, Fig. 15): a torque PI drives the throttle."""
+
+    kind: Literal["validation"] = "validation"
+    speed_rpm: Annotated[float, Field(ge=800.0, le=3500.0)] = 2000.0
+    throttle_deg: Annotated[float, Field(ge=1.0, le=30.0, description="operating point the models are identified at")] = 5.0
+    methods: list[Literal["ss", "narx", "hw"]] = Field(default=["ss", "narx", "hw"], min_length=1, max_length=3)
+    sequences: list[Literal["full_range", "60_74_nm", "63_64_nm"]] = Field(default=["full_range", "60_74_nm", "63_64_nm"], max_length=3)
+    user_steps: list[tuple[TimeS, Annotated[float, Field(ge=0.0, le=200.0)]]] = Field(default_factory=list, max_length=1000)
+    kp_deg_per_nm: Annotated[float, Field(ge=0.0, le=10.0)] = 0.01
+    ki_deg_per_nm_s: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+
+
+class PaperConfig(RunBase, CruiseDesignConfig):
+    """The paper's whole pipeline with its settings, in one run."""
+
+    kind: Literal["paper"] = "paper"
+
+
+RunConfig = Annotated[
+    BenchConfig | LiveConfig | IdentificationConfig | ValidationConfig | CruiseConfig | PaperConfig,
+    Field(discriminator="kind"),
+]
+AnyRunConfig = BenchConfig | LiveConfig | IdentificationConfig | ValidationConfig | CruiseConfig | PaperConfig
+RUN_KINDS: tuple[str, ...] = ("bench", "live", "identification", "validation", "cruise", "paper")
 
 _adapter: pydantic.TypeAdapter[Any] = pydantic.TypeAdapter(RunConfig)
 

@@ -53,13 +53,13 @@ class LiveSession:
             config.plant.to_params(),
             limits=LimitParams(**config.limits.model_dump()),
             sensors=SensorParams(**config.noise.model_dump()),
-            throttle_deg=config.initial.throttle_deg,
+            throttle_deg=config.initial.throttle_deg if config.initial.throttle_deg is not None else 5.0,
             speed_rpm=config.initial.speed_rpm,
             mode=config.dyno.mode,
             setpoint_ramp_rpm_per_s=config.dyno.ramp_rate_rpm_per_s,
             seed=config.seed,
         )
-        demand = LiveCommand(config.initial.throttle_deg, config.dyno.mode, config.dyno.setpoint_rpm, 0.0)
+        demand = LiveCommand(bench.operating_point.throttle_deg, config.dyno.mode, config.dyno.setpoint_rpm, 0.0)
         return cls(config=config, bench=bench, demand=demand)
 
     @property

@@ -122,7 +122,11 @@ def make_bench(config: BenchConfig) -> Bench:
         config.plant.to_params(),
         limits=LimitParams(**config.limits.model_dump()),
         sensors=SensorParams(**config.noise.model_dump()),
-        throttle_deg=config.initial.throttle_deg,
+        throttle_deg=(
+            config.initial.throttle_deg
+            if config.initial.throttle_deg is not None
+            else float(throttle_signal(config.throttle, np.zeros(1))[0])
+        ),
         speed_rpm=config.initial.speed_rpm,
         mode=config.dyno.mode,
         load_torque_nm=float(load_signal(config.dyno.load, np.zeros(1))[0]),

@@ -1,0 +1,119 @@
+"""Browser-test fixtures: one real server (fresh SQLite in a temp dir) and one headless Chromium per session.
+
+Every page gets a route guard that aborts any request not addressed to 127.0.0.1 (proving the UI
+needs no CDN) and collects console errors and page errors; a test fails if any were logged.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from urllib.parse import urlparse
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+SCREENSHOTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "screenshots"
+LAUNCH_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+if not os.path.exists(CHROMIUM):
+    pytest.skip(f"{CHROMIUM} is missing (install Debian's chromium package)", allow_module_level=True)
+
+from playwright.sync_api import Browser, Page, sync_playwright  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    from server.testing import start_server, stop_server
+
+    data = tmp_path_factory.mktemp("enginebench-web")
+    proc, base_url = start_server(data, env={"ENGINEBENCH_MAX_WORKERS": "2"})
+    try:
+        yield base_url
+    finally:
+        stop_server(proc)
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+@pytest.fixture(scope="session")
+def screenshots() -> Path:
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    return SCREENSHOTS
+
+
+class PageErrors(list[str]):
+    def check(self) -> None:
+        assert not self, "browser console errors:\n" + "\n".join(self)
+
+
+def _guarded_page(browser: Browser, base_url: str, width: int, height: int) -> tuple[Page, PageErrors, list[str]]:
+    context = browser.new_context(viewport={"width": width, "height": height}, base_url=base_url, accept_downloads=True)
+    page = context.new_page()
+    errors = PageErrors()
+    blocked: list[str] = []
+
+    def guard(route) -> None:  # type: ignore[no-untyped-def]
+        host = urlparse(route.request.url).hostname
+        if host == "127.0.0.1":
+            route.continue_()
+        else:
+            blocked.append(route.request.url)
+            route.abort()
+
+    page.route("**/*", guard)
+    page.on("console", lambda msg: errors.append(f"console.{msg.type}: {msg.text}") if msg.type == "error" else None)
+    page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))
+    page.on(
+        "response",
+        lambda r: (
+            errors.append(f"DEBUG {r.status} {r.request.method} {r.url}")
+            if r.status >= 400 and os.environ.get("EB_DEBUG")
+            else None
+        ),
+    )
+    return page, errors, blocked
+
+
+@pytest.fixture
+def page_and_errors(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
+    page, errors, blocked = _guarded_page(browser, server, 1280, 800)
+    try:
+        yield page, errors
+    finally:
+        page.context.close()
+    assert not blocked, f"requests left 127.0.0.1: {blocked}"
+    errors.check()
+
+
+@pytest.fixture
+def wide_page(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
+    page, errors, blocked = _guarded_page(browser, server, 1920, 1080)
+    try:
+        yield page, errors
+    finally:
+        page.context.close()
+    assert not blocked, f"requests left 127.0.0.1: {blocked}"
+    errors.check()
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    if SCREENSHOTS.exists():
+        shutil.rmtree(SCREENSHOTS, ignore_errors=True)

@@ -1,0 +1,213 @@
+"""End-to-end browser flows against a real server: live console, trip, batch run, history/compare/export, errors."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+from playwright.sync_api import expect
+
+TIMEOUT_MS = 20_000
+
+
+def shot(page, screenshots, name: str) -> None:
+    # the bench console is laid out to fit the viewport (sticky status bar); other pages scroll
+    page.screenshot(path=str(screenshots / f"{name}.png"), full_page=not name.startswith("bench"))
+
+
+def wait_run_done(base_url: str, run_id: str, timeout_s: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = httpx.get(f"{base_url}/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return run
+        time.sleep(0.2)
+    raise TimeoutError(run_id)
+
+
+def bench_run(base_url: str, label: str, throttle_deg: float) -> str:
+    doc = {"kind": "bench", "label": label, "duration_s": 2.0, "throttle": {"type": "constant", "value_deg": throttle_deg}}
+    r = httpx.post(f"{base_url}/api/runs", json=doc)
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def test_every_page_renders(page_and_errors, wide_page, screenshots):
+    for page, suffix in ((page_and_errors[0], "1280"), (wide_page[0], "1920")):
+        for route in ("bench", "bench/batch", "history", "identify", "validate", "cruise", "paper"):
+            page.goto(f"/#/{route}")
+            expect(page.locator("nav a.active")).to_have_count(1)
+            if route == "bench":
+                page.wait_for_function("window.stats && window.stats.chartsReady === true", timeout=TIMEOUT_MS)
+            elif route in ("identify", "validate", "cruise", "paper"):
+                page.wait_for_function(f"window.kindView && window.kindView.page === {route!r}", timeout=TIMEOUT_MS)
+            elif route == "history":
+                page.wait_for_function("window.historyView && window.historyView.loaded", timeout=TIMEOUT_MS)
+            shot(page, screenshots, f"{route.replace('/', '-')}-{suffix}")
+    page = page_and_errors[0]
+    # a kind the server does not offer shows the notice instead of a Run button
+    meta = page.evaluate("fetch('/api/meta').then(r => r.json())")
+    for route, kind in (("validate", "validation"), ("cruise", "cruise"), ("paper", "paper"), ("identify", "identification")):
+        page.goto(f"/#/{route}")
+        page.wait_for_function(f"window.kindView && window.kindView.page === {route!r}", timeout=TIMEOUT_MS)
+        if kind in meta["run_kinds"]:
+            expect(page.locator("#kind-run")).to_be_visible()
+        else:
+            expect(page.locator("#kind-unavailable")).to_contain_text("not available on this server yet", ignore_case=True)
+            expect(page.locator("#kind-run")).to_have_count(0)
+    page.goto("/#/identify")
+    page.wait_for_function("window.kindView && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+
+
+def test_live_session_throttle_moves_speed(page_and_errors, screenshots):
+    page, _ = page_and_errors
+    page.goto("/#/bench")
+    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
+    page.fill("#live-start >> xpath=ancestor::section//input[@name='realtime_factor']", "2")
+    page.click("#live-start")
+    page.wait_for_function("window.stats.frames >= 5 && window.stats.chartPoints()[0] > 50", timeout=TIMEOUT_MS)
+    expect(page.locator("#estop")).to_be_enabled()
+    first_points = page.evaluate("window.stats.chartPoints()[0]")
+    speed0 = page.evaluate("window.stats.speed")
+    # let the dyno absorb a fixed load and open the throttle: the engine accelerates
+    page.select_option("#mode-select", "torque")
+    page.fill("#load-input", "10")
+    page.click("#apply-load")
+    page.fill("#throttle-input", "14")
+    page.press("#throttle-input", "Enter")
+    page.wait_for_function(f"Math.abs(window.stats.speed - {speed0}) > 150", timeout=TIMEOUT_MS)
+    page.wait_for_function(f"window.stats.chartPoints()[0] > {first_points}", timeout=TIMEOUT_MS)
+    assert page.locator("#sb-mode").inner_text() == "torque"
+    # zoom pauses the charts; Live resumes them
+    page.evaluate("Plotly.relayout(document.getElementById('chart-speed'), {'xaxis.range': [0, 1]})")
+    expect(page.locator("#charts-live")).to_be_visible()
+    shot(page, screenshots, "bench-live-running")
+    page.click("#charts-live")
+    expect(page.locator("#charts-live")).to_be_hidden()
+    # slider nudges via keyboard shortcut
+    page.locator("body").press("]")
+    page.wait_for_function("Number(document.getElementById('throttle-slider').value) === 15", timeout=TIMEOUT_MS)
+    # Esc is the emergency stop
+    page.keyboard.press("Escape")
+    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
+    expect(page.locator("#session-info")).to_contain_text("cancelled")
+    shot(page, screenshots, "bench-live-estopped")
+
+
+def test_overspeed_trip_must_be_acknowledged(page_and_errors, screenshots):
+    page, _ = page_and_errors
+    page.goto("/#/bench")
+    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
+    page.fill("input[name='realtime_factor']", "4")
+    page.click("#live-start")
+    page.wait_for_function("window.stats.frames >= 3", timeout=TIMEOUT_MS)
+    page.select_option("#mode-select", "off")
+    page.fill("#throttle-input", "30")
+    page.press("#throttle-input", "Enter")
+    modal = page.locator("#trip-modal")
+    expect(modal).to_be_visible(timeout=TIMEOUT_MS)
+    expect(page.locator("#banner")).to_contain_text("OVERSPEED TRIP")
+    expect(page.locator("#live-start")).to_be_disabled()
+    shot(page, screenshots, "bench-trip")
+    page.click("#trip-ack")
+    expect(modal).to_have_count(0)
+    expect(page.locator("#banner")).to_be_hidden()
+    expect(page.locator("#live-start")).to_be_enabled()
+    assert page.evaluate("window.stats.status") == "tripped"
+
+
+def test_batch_run_shows_summary(page_and_errors, screenshots):
+    page, _ = page_and_errors
+    page.goto("/#/bench/batch")
+    page.fill("[data-field='label'] input", "ui batch chirp")
+    page.fill("[data-field='duration_s'] input", "4")
+    page.fill("[data-field='throttle.duration_s'] input", "3")
+    page.click("#batch-run")
+    page.wait_for_url("**/#/runs/*", timeout=TIMEOUT_MS)
+    page.wait_for_function("window.runView && window.runView.status === 'succeeded' && window.runView.plotted", timeout=30_000)
+    expect(page.locator("#run-summary table")).to_contain_text("final speed")
+    expect(page.locator("#run-status")).to_contain_text("succeeded")
+    assert page.evaluate("document.getElementById('plot-speed').data.length") >= 2
+    expect(page.locator("#export-csv")).to_be_visible()
+    shot(page, screenshots, "run-view")
+
+
+def test_bad_input_error_next_to_field(page_and_errors, screenshots):
+    page, errors = page_and_errors
+    page.goto("/#/bench/batch")
+    end_hz = page.locator("[data-field='throttle.end_hz']")
+    end_hz.locator("input").fill("600")
+    expect(end_hz.locator(".field-error")).to_contain_text("500")
+    n_runs = page.evaluate("fetch('/api/runs').then(r => r.json()).then(j => j.total)")
+    page.click("#batch-run")  # blocked client-side: nothing is submitted
+    expect(end_hz).to_have_class("field invalid")
+    assert page.evaluate("fetch('/api/runs').then(r => r.json()).then(j => j.total)") == n_runs
+    shot(page, screenshots, "batch-client-error")
+    # the server's own 422 (client checks bypassed) lands next to the same field, in words
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#batch-run")
+    assert resp.value.status == 422
+    assert resp.value.json()["error"]["field"] == "throttle.end_hz"
+    expect(end_hz.locator(".field-error")).to_contain_text("500")
+    expect(page.locator("#batch-form .form-error").first).to_be_empty()
+    shot(page, screenshots, "batch-server-error")
+    # Chromium logs every 4xx response as a resource error; this 422 is the expected answer
+    errors[:] = [e for e in errors if "422" not in e]
+
+
+def test_history_compare_and_export(page_and_errors, server, screenshots):
+    page, _ = page_and_errors
+    ids = [bench_run(server, "hist-compare A", 5.0), bench_run(server, "hist-compare B", 9.0)]
+    for i in ids:
+        assert wait_run_done(server, i)["status"] == "succeeded"
+    page.goto("/#/history")
+    page.wait_for_function("window.historyView && window.historyView.loaded", timeout=TIMEOUT_MS)
+    page.select_option("#filter-kind", "bench")
+    page.fill("#filter-q", "hist-compare")
+    page.wait_for_function("document.querySelectorAll('#history-rows tr[data-id]').length === 2", timeout=TIMEOUT_MS)
+    # label editing
+    row = page.locator(f"#history-rows tr[data-id='{ids[0]}']")
+    row.locator(".edit-label").click()
+    row.locator(".label-input").fill("hist-compare A (edited)")
+    row.locator(".label-input").press("Enter")
+    expect(row.locator(".label-text")).to_have_text("hist-compare A (edited)")
+    assert httpx.get(f"{server}/api/runs/{ids[0]}").json()["label"] == "hist-compare A (edited)"
+    for i in ids:
+        page.check(f"#history-rows tr[data-id='{i}'] input.sel")
+    shot(page, screenshots, "history")
+    # export CSV of one run: the download starts with the header
+    with page.expect_download() as dl:
+        row.locator("a", has_text="CSV").click()
+    path = dl.value.path()
+    with open(path, encoding="utf-8") as f:
+        header = f.readline()
+    assert header.startswith("time_s [s],speed_rpm [rpm]")
+    page.click("#compare-btn")
+    page.wait_for_function("window.compareView && window.compareView.loaded", timeout=TIMEOUT_MS)
+    assert page.evaluate("document.getElementById('cmp-speed_rpm').data.length") == 2
+    page.check("#ch-dyno_current_a")
+    page.wait_for_function(
+        "window.compareView.loaded && window.compareView.channels.includes('dyno_current_a')", timeout=TIMEOUT_MS
+    )
+    page.wait_for_function(
+        "document.getElementById('cmp-dyno_current_a') && document.getElementById('cmp-dyno_current_a').data.length === 2",
+        timeout=TIMEOUT_MS,
+    )
+    shot(page, screenshots, "compare")
+    # deep link + reload restores the view
+    page.reload()
+    page.wait_for_function(
+        "window.compareView && window.compareView.loaded && window.compareView.channels.includes('dyno_current_a')",
+        timeout=TIMEOUT_MS,
+    )
+
+
+@pytest.mark.parametrize("route", ["#/runs/doesnotexist", "#/nowhere"])
+def test_unknown_pages_are_handled(page_and_errors, route):
+    page, errors = page_and_errors
+    page.goto("/" + route)
+    expect(page.locator("main h1, main h2").first).to_be_visible()
+    # a 404 fetch is logged by Chromium as a resource error; that is the expected answer here
+    errors[:] = [e for e in errors if "404" not in e]

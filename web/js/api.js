@@ -1,0 +1,104 @@
+// The one module that talks to the EngineBench server (REST + WebSocket).
+// Every failed request rejects with an ApiError carrying the server's
+// {"error": {status, code, message, field}} body, so forms can place it next to a field.
+
+export class ApiError extends Error {
+  constructor({ status = 0, code = "network", message = "request failed", field = null } = {}) {
+    super(message);
+    this.status = status;
+    this.code = code;
+    this.field = field;
+  }
+}
+
+async function request(method, path, { body, headers = {}, query } = {}) {
+  let url = path;
+  if (query) {
+    const qs = new URLSearchParams();
+    for (const [k, v] of Object.entries(query)) {
+      if (v !== undefined && v !== null && v !== "") qs.set(k, String(v));
+    }
+    const s = qs.toString();
+    if (s) url += "?" + s;
+  }
+  const init = { method, headers: { Accept: "application/json", ...headers } };
+  if (body !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(body);
+  }
+  let resp;
+  try {
+    resp = await fetch(url, init);
+  } catch (e) {
+    throw new ApiError({ message: `cannot reach the server (${e.message})` });
+  }
+  const text = await resp.text();
+  let data = null;
+  if (text) {
+    try { data = JSON.parse(text); } catch { data = { raw: text }; }
+  }
+  if (!resp.ok) {
+    const err = (data && data.error) || {};
+    throw new ApiError({
+      status: resp.status,
+      code: err.code || "http_" + resp.status,
+      message: err.message || `${resp.status} ${resp.statusText}`,
+      field: err.field ?? null,
+    });
+  }
+  return data;
+}
+
+let metaPromise = null;
+export const api = {
+  meta() { return (metaPromise ??= request("GET", "/api/meta").catch((e) => { metaPromise = null; throw e; })); },
+  health: () => request("GET", "/api/health"),
+  createRun: (config) => request("POST", "/api/runs", { body: config }),
+  listRuns: (query) => request("GET", "/api/runs", { query }),
+  getRun: (id) => request("GET", `/api/runs/${encodeURIComponent(id)}`),
+  updateRun: (id, patch) => request("PATCH", `/api/runs/${encodeURIComponent(id)}`, { body: patch }),
+  cancelRun: (id) => request("POST", `/api/runs/${encodeURIComponent(id)}/cancel`),
+  rerun: (id) => request("POST", `/api/runs/${encodeURIComponent(id)}/rerun`),
+  signals: (id, { channels, t0, t1, maxPoints } = {}) =>
+    request("GET", `/api/runs/${encodeURIComponent(id)}/signals`, {
+      query: { channels: channels && channels.join(","), t0, t1, max_points: maxPoints },
+    }),
+  exportUrl: (id, fmt) => `/api/runs/${encodeURIComponent(id)}/export.${fmt}`,
+  listModels: (query) => request("GET", "/api/models", { query }),
+  // live sessions
+  lease: (id, token) => request("POST", `/api/runs/${encodeURIComponent(id)}/lease`,
+    { headers: token ? { "X-Lease-Token": token } : {} }),
+  command: (id, token, cmd) => request("POST", `/api/runs/${encodeURIComponent(id)}/commands`,
+    { body: cmd, headers: { "X-Lease-Token": token || "" } }),
+  stop: (id, token) => request("POST", `/api/runs/${encodeURIComponent(id)}/stop`,
+    { headers: token ? { "X-Lease-Token": token } : {} }),
+  estop: (id, token) => request("POST", `/api/runs/${encodeURIComponent(id)}/estop`,
+    { headers: token ? { "X-Lease-Token": token } : {} }),
+};
+
+/**
+ * Open the run's WebSocket stream.  Handlers: onFrame(frame), onEvent(event), onEnd(end),
+ * onClose(info).  Returns {close()}.  One socket per run view; the caller closes it on navigation.
+ */
+export function openStream(runId, { channels, onFrame, onEvent, onEnd, onClose, onOpen } = {}) {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  let url = `${proto}//${location.host}/api/runs/${encodeURIComponent(runId)}/stream`;
+  if (channels && channels.length) url += "?channels=" + encodeURIComponent(channels.join(","));
+  const ws = new WebSocket(url);
+  let ended = false;
+  let closedByUs = false;
+  ws.onopen = () => onOpen && onOpen();
+  ws.onmessage = (ev) => {
+    let msg;
+    try { msg = JSON.parse(ev.data); } catch { return; }
+    if (msg.type === "frame") onFrame && onFrame(msg);
+    else if (msg.type === "event") onEvent && onEvent(msg);
+    else if (msg.type === "end") { ended = true; onEnd && onEnd(msg); }
+  };
+  ws.onclose = (ev) => onClose && onClose({ ended, byClient: closedByUs, code: ev.code, reason: ev.reason });
+  ws.onerror = () => {}; // onclose follows; errors are reported there, not in the console
+  return {
+    close() { closedByUs = true; try { ws.close(); } catch { /* already closed */ } },
+    get readyState() { return ws.readyState; },
+  };
+}

@@ -1,0 +1,180 @@
+// plotly.js helpers: loading the vendored bundle, the console theme, live strip charts and static plots.
+import { api } from "./api.js";
+import { el } from "./ui.js";
+
+let plotlyPromise = null;
+/** Load plotly.js from the server's versioned vendor URL (never a CDN). */
+export function loadPlotly() {
+  if (window.Plotly) return Promise.resolve(window.Plotly);
+  return (plotlyPromise ??= api.meta().then((meta) => new Promise((resolve, reject) => {
+    const s = document.createElement("script");
+    s.src = meta.plotly_url;
+    s.onload = () => resolve(window.Plotly);
+    s.onerror = () => { plotlyPromise = null; reject(new Error(`could not load ${meta.plotly_url}`)); };
+    document.head.append(s);
+  })));
+}
+
+export const COLORS = ["#4cc9f0", "#f9a03f", "#7bd389", "#f25f5c", "#b388eb", "#ffd166", "#5dd9c1", "#ef8fd0"];
+
+export function units() { return api.meta().then((m) => Object.fromEntries(m.channels.map((c) => [c.name, c.unit]))); }
+
+const NICE = {
+  speed_rpm: "speed", speed_measured_rpm: "speed (measured)", speed_setpoint_rpm: "speed setpoint",
+  speed_error_rpm: "speed error", throttle_command_deg: "throttle command", throttle_deg: "throttle (actual)",
+  engine_torque_nm: "engine torque", indicated_torque_nm: "indicated torque", pumping_torque_nm: "pumping torque",
+  friction_torque_nm: "friction torque", dyno_torque_nm: "dyno torque", dyno_current_a: "dyno current",
+  dyno_voltage_v: "dyno voltage", dyno_control_voltage_v: "dyno control voltage", manifold_pressure_kpa: "manifold pressure",
+  boost_pressure_kpa: "boost pressure", exhaust_pressure_kpa: "exhaust pressure", throttle_air_flow_gps: "throttle air flow",
+  cylinder_air_flow_gps: "cylinder air flow", load_torque_nm: "load torque demand", torque_flange_nm: "flange torque",
+  dyno_mode: "dyno mode", flags: "flags",
+};
+export const niceName = (ch) => NICE[ch] || ch;
+
+export function baseLayout({ title, yTitle, xTitle = "time [s]", uirevision = "keep" }) {
+  return {
+    title: { text: title, font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.97 },
+    paper_bgcolor: "#151b24", plot_bgcolor: "#0f141b",
+    font: { color: "#c9d3df", family: "Inter, system-ui, sans-serif", size: 11 },
+    margin: { l: 58, r: 12, t: 30, b: 38 },
+    xaxis: { title: { text: xTitle, standoff: 4 }, gridcolor: "#26303d", zerolinecolor: "#394555", autorange: true },
+    yaxis: { title: { text: yTitle, standoff: 4 }, gridcolor: "#26303d", zerolinecolor: "#394555", autorange: true },
+    legend: { orientation: "h", x: 1, xanchor: "right", y: 1.13, bgcolor: "rgba(0,0,0,0)", font: { size: 10 } },
+    hovermode: "x unified",
+    hoverlabel: { bgcolor: "#1f2833", font: { color: "#e7edf4" } },
+    uirevision,
+    showlegend: true,
+  };
+}
+
+export const plotConfig = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
+
+/**
+ * A live strip chart: a few channels against sim time, extended at ~10 Hz from buffered stream
+ * samples, keeping the last `windowS` seconds.  Zooming pauses it (the user's view is kept through
+ * layout.uirevision); live() resumes.  Data keep accumulating while paused.
+ */
+export class StripChart {
+  constructor(container, { title, yTitle, channels, windowS = 30, rateHz = 100, onPauseChange, traceType = "scatter", placeholder }) {
+    this.traceType = traceType;
+    this.container = container;
+    this.channels = channels;
+    this.maxPoints = Math.ceil(windowS * rateHz);
+    this.title = title;
+    this.yTitle = yTitle;
+    this.t = [];
+    this.y = channels.map(() => []);
+    this.pendT = [];
+    this.pendY = channels.map(() => []);
+    this.paused = false;
+    this.rev = 1;
+    this.onPauseChange = onPauseChange;
+    this.placeholder = placeholder;
+    this.ready = false;
+  }
+
+  async init() {
+    const Plotly = await loadPlotly();
+    const traces = this.channels.map((ch, i) => ({
+      type: this.traceType, mode: "lines", name: niceName(ch.name), x: [], y: [],
+      line: { width: 1.5, color: ch.color || COLORS[i % COLORS.length], dash: ch.dash },
+      hovertemplate: `%{y:.2f} ${ch.unit || ""}<extra>${niceName(ch.name)}</extra>`,
+    }));
+    this.layout = baseLayout({ title: this.title, yTitle: this.yTitle, uirevision: this.rev });
+    this.layout.annotations = [{ text: this.placeholder || "waiting for data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 13, color: "#6b7889" } }];
+    await Plotly.newPlot(this.container, traces, this.layout, plotConfig);
+    this.container.on("plotly_relayout", (ev) => {
+      if (this._programmatic) return;
+      const zoomed = Object.keys(ev).some((k) => k.startsWith("xaxis.range") || k.startsWith("yaxis.range"));
+      const reset = ev["xaxis.autorange"] === true;
+      if (zoomed && !this.paused) this.setPaused(true);
+      else if (reset && this.paused) this.live();
+    });
+    this.ready = true;
+  }
+
+  push(t, cols) {
+    this.pendT.push(...t);
+    this.channels.forEach((ch, i) => {
+      const v = cols[ch.name];
+      if (v) this.pendY[i].push(...v);
+      else this.pendY[i].push(...t.map(() => null));
+    });
+  }
+
+  /** Move buffered samples into the chart (called by the page's ~10 Hz flush timer). */
+  flush() {
+    if (!this.ready || !this.pendT.length) return 0;
+    const t = this.pendT, ys = this.pendY;
+    this.pendT = []; this.pendY = this.channels.map(() => []);
+    this.t.push(...t);
+    ys.forEach((y, i) => this.y[i].push(...y));
+    if (this.t.length > this.maxPoints * 1.5) {
+      const cut = this.t.length - this.maxPoints;
+      this.t.splice(0, cut);
+      this.y.forEach((y) => y.splice(0, cut));
+    }
+    if (this.layout.annotations) {
+      delete this.layout.annotations;
+      this._programmatic = true;
+      window.Plotly.relayout(this.container, { annotations: [] }).finally(() => { this._programmatic = false; });
+    }
+    if (this.paused) return 0;
+    const idx = this.channels.map((_, i) => i);
+    window.Plotly.extendTraces(this.container, { x: idx.map(() => t), y: ys }, idx, this.maxPoints);
+    return t.length;
+  }
+
+  setPaused(p) {
+    this.paused = p;
+    this.onPauseChange && this.onPauseChange(p);
+  }
+
+  /** Resume following the data: redraw from the kept samples with autorange (new uirevision). */
+  live() {
+    if (!this.ready) return;
+    this.rev += 1;
+    const n = this.maxPoints;
+    const t = this.t.slice(-n);
+    this._programmatic = true;
+    window.Plotly.react(this.container, this.channels.map((ch, i) => ({
+      ...this.container.data[i], x: t, y: this.y[i].slice(-n),
+    })), { ...this.layout, uirevision: this.rev, xaxis: { ...this.layout.xaxis, autorange: true }, yaxis: { ...this.layout.yaxis, autorange: true } })
+      .finally(() => { this._programmatic = false; });
+    this.setPaused(false);
+  }
+
+  clear() {
+    this.t = []; this.y = this.channels.map(() => []);
+    this.pendT = []; this.pendY = this.channels.map(() => []);
+    if (this.ready) this.live();
+  }
+
+  pointCount() { return this.container.data ? this.container.data[0].x.length : 0; }
+}
+
+/** A static plot of named channels (signals endpoint response or compare overlays). */
+export async function plotChannels(container, { title, yTitle, y2Title, series, xTitle }) {
+  const Plotly = await loadPlotly();
+  const traces = series.map((s, i) => ({
+    type: s.x.length > 5000 ? "scattergl" : "scatter", mode: "lines", name: s.name, x: s.x, y: s.y,
+    line: { width: 1.4, color: s.color || COLORS[i % COLORS.length], dash: s.dash }, yaxis: s.y2 ? "y2" : "y",
+    hovertemplate: `%{y:.3f} ${s.unit || ""}<extra>${s.name}</extra>`,
+  }));
+  const layout = baseLayout({ title, yTitle, xTitle });
+  if (series.some((s) => s.y2)) {
+    layout.yaxis2 = { title: { text: y2Title, standoff: 4 }, overlaying: "y", side: "right", gridcolor: "rgba(0,0,0,0)", zeroline: false };
+    layout.margin = { ...layout.margin, r: 56 };
+  }
+  if (!series.length || series.every((s) => !s.x.length)) {
+    layout.annotations = [{ text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } }];
+  }
+  await Plotly.react(container, traces, layout, plotConfig);
+}
+
+export function chartBox(cls = "") { return el("div", { class: `chart ${cls}` }); }
+
+export function purge(root) {
+  if (!window.Plotly) return;
+  for (const node of root.querySelectorAll(".js-plotly-plot")) window.Plotly.purge(node);
+}

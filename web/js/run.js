@@ -1,0 +1,185 @@
+// Run view: status, progress + cancel while running (stream), summary, events, plots, annotation, export, rerun.
+import { api, openStream } from "./api.js";
+import { el, fmt, fmtDate, statusBadge, progressBar, table, humanize, toast } from "./ui.js";
+import { plotChannels, loadPlotly, niceName, units, StripChart } from "./charts.js";
+import { setStatus } from "./app.js";
+
+const ACTIVE = ["queued", "running"];
+export const RUN_PLOTS = [
+  ["plot-speed", "Shaft speed", "speed [rpm]", ["speed_rpm", "speed_setpoint_rpm", "speed_measured_rpm"]],
+  ["plot-torque", "Torques", "torque [Nm]", ["engine_torque_nm", "dyno_torque_nm", "load_torque_nm"]],
+  ["plot-throttle", "Throttle", "throttle [deg]", ["throttle_command_deg", "throttle_deg"]],
+  ["plot-dyno", "Dyno current and voltage", "current [A]", ["dyno_current_a", "dyno_voltage_v"], "voltage [V]"],
+  ["plot-pressure", "Pressures", "pressure [kPa]", ["manifold_pressure_kpa", "boost_pressure_kpa", "exhaust_pressure_kpa"]],
+  ["plot-air", "Air flows", "air flow [g/s]", ["throttle_air_flow_gps", "cylinder_air_flow_gps"]],
+];
+
+export async function renderRun(root, id) {
+  const stats = (window.runView = { id, loaded: false, status: null, plotted: false });
+  let stream = null, flushTimer = null, pollTimer = null, disposed = false;
+  const head = el("div", { class: "page-head" });
+  const body = el("div", { class: "run-body" });
+  root.append(head, body);
+
+  let run;
+  try { run = await api.getRun(id); } catch (e) {
+    head.append(el("h1", { text: "Run not found" }));
+    body.append(el("div", { class: "panel" }, el("p", { text: humanize(e) }), el("a", { href: "#/history", text: "Back to history" })));
+    return null;
+  }
+  const u = await units();
+
+  const statusEl = el("span", { id: "run-status" });
+  const prog = progressBar();
+  prog.node.id = "run-progress";
+  const cancelBtn = el("button", { class: "btn danger", id: "run-cancel", text: "Cancel run" });
+  const rerunBtn = el("button", { class: "btn", id: "run-rerun", text: "Rerun" });
+  const csv = el("a", { class: "btn", id: "export-csv", href: api.exportUrl(id, "csv"), download: "", text: "Export CSV" });
+  const pq = el("a", { class: "btn", id: "export-parquet", href: api.exportUrl(id, "parquet"), download: "", text: "Export Parquet" });
+  const reason = el("div", { class: "reason", id: "run-reason" });
+  const msg = el("div", { class: "form-error", role: "alert" });
+  head.append(
+    el("div", {}, el("div", { class: "crumbs" }, el("a", { href: "#/history", text: "History" }), " / run"),
+      el("h1", {}, el("span", { id: "run-title", text: run.label || `${run.kind} run` }), " ", el("code", { class: "run-id", text: id.slice(0, 8) }), " ", statusEl)),
+    el("div", { class: "btn-row" }, cancelBtn, rerunBtn, csv, pq));
+
+  const summaryBox = el("div", { id: "run-summary" });
+  const eventsBox = el("div", { id: "run-events" });
+  const modelsBox = el("div", { id: "run-models" });
+  const labelIn = el("input", { type: "text", id: "run-label", value: run.label, maxlength: 200, "aria-label": "Label" });
+  const notesIn = el("textarea", { id: "run-notes", rows: 3, maxlength: 20000, "aria-label": "Notes" }, run.notes || "");
+  const saveBtn = el("button", { class: "btn small", id: "run-save", text: "Save" });
+  const annot = el("div", { class: "annot" },
+    el("label", { for: "run-label", text: "Label" }), labelIn, el("label", { for: "run-notes", text: "Notes" }), notesIn,
+    el("div", { class: "btn-row" }, saveBtn), msg);
+  const plots = el("div", { class: "plot-grid" });
+  const live = el("div", { class: "plot-grid", id: "run-live", hidden: true });
+  body.append(
+    el("div", { class: "run-top" },
+      el("section", { class: "panel" }, el("h2", { text: "Status" }), prog.node, reason,
+        el("div", { class: "meta-grid", id: "run-meta" }), el("h2", { text: "Annotation" }), annot),
+      el("section", { class: "panel" }, el("h2", { text: "Summary" }), summaryBox, el("h2", { text: "Events" }), eventsBox, modelsBox)),
+    el("section", { class: "panel" }, el("h2", { text: "Signals" }), live, plots),
+    el("details", { class: "panel" }, el("summary", { text: "Run configuration (JSON)" }), el("pre", { class: "json", id: "run-config", text: JSON.stringify(run.config, null, 2) })));
+
+  saveBtn.addEventListener("click", async () => {
+    msg.textContent = "";
+    try {
+      const r = await api.updateRun(id, { label: labelIn.value, notes: notesIn.value });
+      document.getElementById("run-title").textContent = r.label || `${r.kind} run`;
+      toast("Saved", "ok");
+    } catch (e) { msg.textContent = humanize(e); }
+  });
+  cancelBtn.addEventListener("click", async () => {
+    cancelBtn.disabled = true;
+    try { await api.cancelRun(id); toast("Cancelling…"); } catch (e) { msg.textContent = humanize(e); cancelBtn.disabled = false; }
+  });
+  rerunBtn.addEventListener("click", async () => {
+    try { const c = await api.rerun(id); location.hash = `#/runs/${c.id}`; } catch (e) { msg.textContent = humanize(e); }
+  });
+
+  function paint(r) {
+    run = r;
+    stats.status = r.status;
+    statusEl.replaceChildren(statusBadge(r.status));
+    const active = ACTIVE.includes(r.status);
+    cancelBtn.hidden = !active;
+    cancelBtn.disabled = false;
+    csv.hidden = pq.hidden = active || !r.n_samples;
+    prog.set(active ? r.progress : r.status === "succeeded" ? 1 : r.progress,
+      active ? `${(100 * (r.progress || 0)).toFixed(0)} % ${r.progress_message || ""}` : `${r.status} · ${fmt(r.sim_duration_s, 2)} s simulated`);
+    reason.textContent = r.reason || "";
+    reason.className = `reason ${r.status === "failed" || r.status === "tripped" ? "bad" : ""}`;
+    document.getElementById("run-meta").replaceChildren(...[
+      ["Kind", r.kind], ["Created", fmtDate(r.created_at)], ["Started", fmtDate(r.started_at)], ["Finished", fmtDate(r.finished_at)],
+      ["Wall time", r.wall_duration_s == null ? "—" : `${fmt(r.wall_duration_s, 2)} s`], ["Simulated", `${fmt(r.sim_duration_s, 2)} s`],
+      ["Samples", r.n_samples], ["Seed", r.seed], ["Code", r.code_version], ["Rerun of", r.rerun_of ? el("a", { href: `#/runs/${r.rerun_of}`, text: r.rerun_of.slice(0, 8) }) : "—"],
+    ].flatMap(([k, v]) => [el("span", { class: "k", text: k }), el("span", { class: "v" }, v)]));
+    const sum = Object.entries(r.summary || {});
+    summaryBox.replaceChildren(sum.length
+      ? table(["Quantity", "Value", "Unit"], flatten(r.summary).map(([k, v]) => [k.replace(/_(rpm|nm|s|deg|a|v|kpa|hz|pct)$/i, "").replace(/[_.]/g, " "), typeof v === "number" ? (Number.isInteger(v) ? String(v) : fmt(v, 2)) : typeof v === "string" ? v : JSON.stringify(v), unitOf(k)]), { cls: "summary" })
+      : el("p", { class: "muted", text: active ? "The summary appears when the run finishes." : "No summary." }));
+    const evs = (r.events || []).filter((e) => e.kind !== "command" || (r.events || []).length < 200);
+    eventsBox.replaceChildren(evs.length
+      ? el("div", { class: "scroll" }, table(["Time [s]", "Event", "Message"], evs.map((e) => [fmt(e.time_s, 3), el("span", { class: `ev ev-${e.kind}`, text: e.kind }), e.message || ""])))
+      : el("p", { class: "muted", text: "No events." }));
+    modelsBox.replaceChildren(...(r.models && r.models.length ? [el("h2", { text: "Models" }),
+      table(["Name", "Created", "Id"], r.models.map((m) => [m.name, fmtDate(m.created_at), el("code", { text: m.id.slice(0, 8) })]))] : []));
+    setStatus({ run: id.slice(0, 8), status: r.status });
+  }
+
+  async function plotStored() {
+    await loadPlotly();
+    const chans = [...new Set(RUN_PLOTS.flatMap((p) => p[3]))];
+    const sig = await api.signals(id, { channels: chans, maxPoints: 2000 });
+    plots.replaceChildren();
+    for (const [pid, title, yTitle, names, y2Title] of RUN_PLOTS) {
+      const box = el("div", { class: "chart", id: pid });
+      plots.append(box);
+      await plotChannels(box, { title, yTitle, y2Title, series: names.filter((n) => sig.channels[n]).map((n) => ({ name: `${niceName(n)} [${sig.units[n] || u[n]}]`, x: sig.t, y: sig.channels[n], unit: sig.units[n] || u[n], y2: !!y2Title && n === "dyno_voltage_v" })) });
+    }
+    stats.plotted = true;
+    stats.points = sig.t.length;
+  }
+
+  paint(run);
+  stats.loaded = true;
+  if (ACTIVE.includes(run.status)) {
+    // stream: progress + a live preview of speed and torque
+    live.hidden = false;
+    const charts = [
+      new StripChart(el("div", { class: "chart", id: "live-speed" }), { title: "Shaft speed (live)", yTitle: "speed [rpm]", channels: [{ name: "speed_rpm", unit: "rpm" }, { name: "speed_setpoint_rpm", unit: "rpm", dash: "dot" }], windowS: 600 }),
+      new StripChart(el("div", { class: "chart", id: "live-torque" }), { title: "Torques (live)", yTitle: "torque [Nm]", channels: [{ name: "engine_torque_nm", unit: "Nm" }, { name: "dyno_torque_nm", unit: "Nm" }], windowS: 600 }),
+    ];
+    charts.forEach((c) => live.append(c.container));
+    await loadPlotly();
+    await Promise.all(charts.map((c) => c.init()));
+    flushTimer = setInterval(() => charts.forEach((c) => c.flush()), 100);
+    let frames = 0;
+    const finish = async () => {
+      if (disposed) return;
+      clearInterval(flushTimer); clearInterval(pollTimer);
+      const r = await api.getRun(id);
+      if (ACTIVE.includes(r.status)) { setTimeout(finish, 300); return; }
+      paint(r);
+      live.hidden = true;
+      if (r.n_samples) await plotStored();
+    };
+    stream = openStream(id, {
+      channels: ["speed_rpm", "speed_setpoint_rpm", "engine_torque_nm", "dyno_torque_nm"],
+      onFrame: (f) => {
+        frames++;
+        charts.forEach((c) => c.push(f.t, f.channels));
+        prog.set(f.progress, `${(100 * (f.progress || 0)).toFixed(0)} % · ${f.t.length ? fmt(f.t[f.t.length - 1], 1) + " s simulated" : ""}`);
+        statusEl.replaceChildren(statusBadge(f.status));
+        setStatus({ status: f.status, frames, dropped: f.dropped, time: f.t.length ? fmt(f.t[f.t.length - 1], 2) + " s" : undefined });
+      },
+      onEnd: finish,
+      onClose: (info) => { if (!info.byClient && !info.ended) finish(); },
+    });
+    // a run that finished before the socket opened ends without frames; poll as a safety net
+    pollTimer = setInterval(async () => { try { const r = await api.getRun(id); if (!ACTIVE.includes(r.status)) finish(); else prog.set(r.progress); } catch { /* keep streaming */ } }, 2000);
+  } else if (run.n_samples) {
+    await plotStored();
+  } else {
+    plots.append(el("p", { class: "muted", text: "This run has no stored signals." }));
+  }
+  return () => { disposed = true; if (stream) stream.close(); clearInterval(flushTimer); clearInterval(pollTimer); };
+}
+
+function unitOf(key) {
+  const m = key.match(/_(rpm|nm|s|deg|a|v|kpa|hz|pct)$/i);
+  if (!m) return key.startsWith("n_") ? "" : "";
+  return { rpm: "rpm", nm: "Nm", s: "s", deg: "deg", a: "A", v: "V", kpa: "kPa", hz: "Hz", pct: "%" }[m[1].toLowerCase()];
+}
+
+/** Nested summaries (e.g. fit % per method) as dotted rows, one level of lists kept as JSON. */
+function flatten(obj, prefix = "") {
+  const out = [];
+  for (const [k, v] of Object.entries(obj || {})) {
+    const key = prefix ? `${prefix}.${k}` : k;
+    if (v && typeof v === "object" && !Array.isArray(v)) out.push(...flatten(v, key));
+    else out.push([key, v]);
+  }
+  return out;
+}

@@ -1,0 +1,261 @@
+// DOM helpers, form fields with units and live validation, error placement, formatting.
+
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k === "class") node.className = v;
+    else if (k === "text") node.textContent = v;
+    else if (k === "html") node.innerHTML = v;
+    else if (k.startsWith("on") && typeof v === "function") node.addEventListener(k.slice(2), v);
+    else if (k === "dataset") Object.assign(node.dataset, v);
+    else if (v === true) node.setAttribute(k, "");
+    else node.setAttribute(k, v);
+  }
+  for (const c of children.flat()) {
+    if (c === null || c === undefined || c === false) continue;
+    node.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return node;
+}
+
+export const $ = (sel, root = document) => root.querySelector(sel);
+export const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
+
+export function fmt(v, digits = 1) {
+  if (v === null || v === undefined || Number.isNaN(v)) return "—";
+  if (typeof v !== "number") return String(v);
+  if (Math.abs(v) >= 1e5 || (Math.abs(v) < 1e-3 && v !== 0)) return v.toExponential(3);
+  return v.toFixed(digits);
+}
+
+export function fmtDate(iso) {
+  if (!iso) return "—";
+  const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : iso + "Z");
+  return d.toLocaleString(undefined, { year: "numeric", month: "2-digit", day: "2-digit", hour: "2-digit", minute: "2-digit", second: "2-digit" });
+}
+
+export function statusBadge(status) {
+  return el("span", { class: `badge st-${status}`, text: status });
+}
+
+let toastTimer = null;
+export function toast(message, kind = "info") {
+  const box = $("#toast");
+  if (!box) return;
+  box.textContent = message;
+  box.className = `toast show ${kind}`;
+  clearTimeout(toastTimer);
+  toastTimer = setTimeout(() => { box.className = "toast"; }, 4000);
+}
+
+// ---- forms --------------------------------------------------------------------------
+// A field spec: {path, label, unit, type: "number"|"select"|"text"|"int", min, max, minExclusive,
+//                maxExclusive, step, value, options:[[value,label]], help, show: (values)=>bool}
+let fieldSeq = 0;
+
+export function field(spec) {
+  const id = `f-${spec.path.replace(/[^a-z0-9]+/gi, "-")}-${++fieldSeq}`;
+  let input;
+  if (spec.type === "select") {
+    input = el("select", { id, name: spec.path },
+      spec.options.map(([v, l]) => el("option", { value: v, text: l ?? v, selected: String(v) === String(spec.value) })));
+  } else if (spec.type === "checks") {
+    input = el("div", { id, class: "checks", role: "group", tabindex: -1 },
+      spec.options.map(([v, l]) => el("label", { class: "chip" }, el("input", { type: "checkbox", value: v, checked: (spec.value || []).includes(v) }), ` ${l ?? v}`)));
+  } else if (spec.type === "text") {
+    input = el("input", { id, name: spec.path, type: "text", value: spec.value ?? "", maxlength: spec.maxLength, placeholder: spec.placeholder });
+  } else {
+    input = el("input", {
+      id, name: spec.path, type: "number", inputmode: "decimal", value: spec.value,
+      step: spec.step ?? (spec.type === "int" ? 1 : "any"), min: spec.min, max: spec.max,
+    });
+  }
+  const label = el(spec.type === "checks" ? "span" : "label", { for: spec.type === "checks" ? undefined : id, class: "flabel" }, spec.label, spec.unit ? el("span", { class: "unit", text: ` [${spec.unit}]` }) : null);
+  const err = el("div", { class: "field-error", role: "alert", "aria-live": "polite", id: id + "-err" });
+  input.setAttribute("aria-describedby", id + "-err");
+  const wrap = el("div", { class: "field", dataset: { field: spec.path } }, label,
+    el("div", { class: "input-row" }, input, spec.unit ? el("span", { class: "unit-suffix", text: spec.unit }) : null),
+    spec.help ? el("div", { class: "help", text: spec.help }) : null, err);
+  wrap._spec = spec;
+  wrap._input = input;
+  wrap._err = err;
+  input.addEventListener("input", () => validateField(wrap));
+  input.addEventListener("change", () => validateField(wrap));
+  return wrap;
+}
+
+function rangeText(s) {
+  const u = s.unit ? ` ${s.unit}` : "";
+  if (s.min !== undefined && s.max !== undefined) {
+    const lo = s.minExclusive ? `above ${s.min}` : `${s.min}`;
+    const hi = s.maxExclusive ? `below ${s.max}` : `${s.max}`;
+    if (s.minExclusive || s.maxExclusive) return `must be ${lo} and ${s.maxExclusive ? hi : "at most " + hi}${u}`;
+    return `must be between ${lo} and ${hi}${u}`;
+  }
+  if (s.min !== undefined) return `must be ${s.minExclusive ? "above" : "at least"} ${s.min}${u}`;
+  if (s.max !== undefined) return `must be ${s.maxExclusive ? "below" : "at most"} ${s.max}${u}`;
+  return "";
+}
+
+export function fieldValue(wrap) {
+  const s = wrap._spec;
+  const raw = wrap._input.value;
+  if (s.type === "checks") return Array.from(wrap._input.querySelectorAll("input:checked")).map((c) => c.value);
+  if (s.type === "select") return s.numeric ? Number(raw) : raw;
+  if (s.optional && String(raw).trim() === "") return null;
+  if (s.type === "text") return raw;
+  return raw.trim() === "" ? NaN : Number(raw);
+}
+
+/** Client-side check of one field; shows/clears its message; returns the message or "". */
+export function validateField(wrap) {
+  const s = wrap._spec;
+  let msg = "";
+  if ((s.type === "number" || s.type === "int") && !(s.optional && fieldValue(wrap) === null)) {
+    const v = fieldValue(wrap);
+    const limits = typeof s.limits === "function" ? s.limits() : {};
+    const spec = { ...s, ...limits };
+    if (!Number.isFinite(v)) msg = "enter a number";
+    else if (s.type === "int" && !Number.isInteger(v)) msg = "must be a whole number";
+    else {
+      const low = spec.min !== undefined && (spec.minExclusive ? v <= spec.min : v < spec.min);
+      const high = spec.max !== undefined && (spec.maxExclusive ? v >= spec.max : v > spec.max);
+      if (low || high) msg = `${v}${s.unit ? " " + s.unit : ""} is out of range: ${rangeText(spec)}`;
+    }
+  }
+  if (!msg && s.check) msg = s.check(fieldValue(wrap)) || "";
+  setFieldError(wrap, msg);
+  return msg;
+}
+
+
+export function setFieldError(wrap, msg) {
+  wrap._err.textContent = msg || "";
+  wrap.classList.toggle("invalid", !!msg);
+  wrap._input.setAttribute("aria-invalid", msg ? "true" : "false");
+}
+
+/** A form built from field specs; returns {node, fields, values(), validate(), showApiError(err), clearErrors()}. */
+export function buildForm(specs, { onChange } = {}) {
+  const fields = specs.map((s) => field(s));
+  const byPath = new Map(fields.map((f) => [f._spec.path, f]));
+  const node = el("div", { class: "form-grid" }, fields);
+  const formError = el("div", { class: "form-error", role: "alert" });
+  const refresh = (notify = true) => {
+    const vals = rawValues();
+    for (const f of fields) {
+      const show = f._spec.show ? f._spec.show(vals) : true;
+      f.hidden = !show;
+    }
+    if (notify && onChange) onChange(vals);
+  };
+  const rawValues = () => {
+    const out = {};
+    for (const f of fields) out[f._spec.path] = fieldValue(f);
+    return out;
+  };
+  for (const f of fields) f._input.addEventListener("input", () => refresh());
+  for (const f of fields) f._input.addEventListener("change", () => refresh());
+  const api = {
+    node, fields, byPath, formError,
+    refresh,
+    values: rawValues,
+    visible: () => fields.filter((f) => !f.hidden),
+    validate() {
+      formError.textContent = "";
+      if (window.EB_SKIP_CLIENT_VALIDATION) return true; // test hook: lets a test exercise server-side 422s
+      let bad = null;
+      for (const f of api.visible()) {
+        const m = validateField(f);
+        if (m && !bad) bad = f;
+      }
+      if (bad) bad._input.focus();
+      return !bad;
+    },
+    clearErrors() { formError.textContent = ""; for (const f of fields) setFieldError(f, ""); },
+    /** Place a server error (ApiError) next to the field it names, in words. */
+    showApiError(err, prefix = "") {
+      let path = err.field || "";
+      if (prefix && path.startsWith(prefix)) path = path.slice(prefix.length);
+      const target = locate(path, err.message, byPath, api.visible());
+      const text = humanize(err);
+      if (target) {
+        setFieldError(target, text);
+        target._input.focus();
+        formError.textContent = "";
+      } else {
+        formError.textContent = (err.field ? `${err.field}: ` : "") + text;
+      }
+      return target;
+    },
+  };
+  refresh(false);
+  return api;
+}
+
+function locate(path, message, byPath, visible) {
+  if (!path) return null;
+  if (byPath.has(path)) return byPath.get(path);
+  // a model-level error ("throttle") naming a sub-field in its message, e.g. "end_s must be ..."
+  const children = visible.filter((f) => f._spec.path.startsWith(path + "."));
+  for (const f of children) {
+    const leaf = f._spec.path.slice(path.length + 1);
+    if (message && message.includes(leaf)) return f;
+  }
+  if (byPath.has(path + ".type")) return byPath.get(path + ".type");
+  if (children.length) return children[0];
+  const parts = path.split(".");
+  while (parts.length > 1) {
+    parts.pop();
+    const p = parts.join(".");
+    if (byPath.has(p)) return byPath.get(p);
+    if (byPath.has(p + ".type")) return byPath.get(p + ".type");
+  }
+  return null;
+}
+
+export function humanize(err) {
+  let m = String(err.message || "invalid value").replace(/^Value error, /, "");
+  if (err.status === 0) return m;
+  if (m && m[0] === m[0].toLowerCase()) m = m[0].toUpperCase() + m.slice(1);
+  return m;
+}
+
+/** Turn flat {"a.b": v} into nested {a:{b:v}}. */
+export function nest(flat) {
+  const out = {};
+  for (const [path, v] of Object.entries(flat)) {
+    const parts = path.split(".");
+    let node = out;
+    for (let i = 0; i < parts.length - 1; i++) node = node[parts[i]] ??= {};
+    node[parts[parts.length - 1]] = v;
+  }
+  return out;
+}
+
+export function debounce(fn, ms) {
+  let t = null;
+  return (...args) => { clearTimeout(t); t = setTimeout(() => fn(...args), ms); };
+}
+
+export function progressBar() {
+  const bar = el("div", { class: "progress-fill" });
+  const label = el("span", { class: "progress-label", text: "0 %" });
+  const node = el("div", { class: "progress", role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100, "aria-valuenow": 0 }, bar, label);
+  return {
+    node,
+    set(frac, text) {
+      const p = Math.max(0, Math.min(1, frac || 0)) * 100;
+      bar.style.width = p.toFixed(1) + "%";
+      node.setAttribute("aria-valuenow", p.toFixed(0));
+      label.textContent = text || `${p.toFixed(0)} %`;
+    },
+  };
+}
+
+export function table(headers, rows, { cls = "" } = {}) {
+  return el("table", { class: `tbl ${cls}` },
+    el("thead", {}, el("tr", {}, headers.map((h) => el("th", { text: h })))),
+    el("tbody", {}, rows.map((r) => el("tr", {}, r.map((c) => el("td", {}, c))))));
+}
