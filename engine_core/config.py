@@ -308,9 +308,11 @@ class IdentificationConfig(RunBase):
     output: Literal["reconstructed", "flange"] = "reconstructed"
     filter_order: Annotated[int, Field(ge=1, le=8)] = 2
     filter_cutoff_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 15.0
-    # 50 Hz: the 30 ms torque delay then spans the na = nb = 2 regressors (at 200 Hz it is
-    # 6 samples and falls outside them); measured HW 98.1 % vs 95.8 % (100 Hz) held-out fit.
-    decimate_to_hz: Annotated[float, Field(ge=20.0, le=1000.0)] = 50.0
+    # 100 Hz: the models carry an explicit input delay (nk="auto", 4 samples = the 30 ms dead
+    # time + part of the 20 ms ETC lag), so the rate no longer has to make the delay fit
+    # inside na = nb = 2; held-out chirp/steps measured at 100 vs 50 Hz: SS 98.3/97.6 vs
+    # 97.8/97.5, NARX 99.6/97.9 vs 98.2/97.5, HW 99.2/98.3 vs 98.5/98.2 (similar with noise).
+    decimate_to_hz: Annotated[float, Field(ge=20.0, le=1000.0)] = 100.0
     ss_order: Annotated[int, Field(ge=1, le=8)] = 2
     max_settle_s: Annotated[float, Field(ge=0.5, le=120.0)] = 30.0
     plant: PlantConfig = Field(default_factory=PlantConfig)
@@ -472,8 +474,11 @@ def check_run_limits(config: AnyRunConfig, *, max_duration_s: float = DEFAULT_MA
     """Checks that depend on settings rather than on the schema (the run-length cap)."""
     if isinstance(config, IdentificationConfig):
         name, value = "excitation.duration_s", config.excitation.duration_s * (1 + len(config.validation))
+    elif isinstance(config, LiveConfig):
+        name, value = "max_duration_s", config.max_duration_s
+    elif isinstance(config, BenchConfig | CruiseConfig):
+        name, value = "duration_s", config.duration_s
     else:
-        name = "max_duration_s" if isinstance(config, LiveConfig) else "duration_s"
-        value = float(getattr(config, name))
+        return
     if value > max_duration_s:
         raise ConfigError(name, f"{value:g} s exceeds the maximum run duration of {max_duration_s:g} s")

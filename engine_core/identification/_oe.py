@@ -152,3 +152,50 @@ def refine_oe(u: np.ndarray, y: np.ndarray, b0: np.ndarray, f0: np.ndarray, *, d
         b, f, seed = unpack(theta0)
         ok = False
     return OEResult(b=b, f=f, seed=seed, converged=ok, message=str(sol.message), n_evaluations=int(sol.nfev))
+
+
+#: Longest input delay searched by :func:`estimate_delay` when none is given, s.
+MAX_AUTO_DELAY_S = 0.1
+
+
+def linear_oe(u: np.ndarray, y: np.ndarray, n: int, delay: int, *, max_nfev: int = 50) -> OEResult:
+    """Output-error model ``B/F`` of order ``n`` (n + 1 B coefficients) after ``delay`` samples.
+
+    ARX start, stabilised, numerator refitted, then :func:`refine_oe` (no seed: the record
+    is taken to start at rest).
+    """
+    b0, f0 = arx_fit(u, y, n, n + 1, delay)
+    f0 = stabilised(f0)
+    b0 = numerator_fit(u, y, f0, n + 1, delay)
+    return refine_oe(u, y, b0, f0, delay=delay, fit_seed=False, max_nfev=max_nfev)
+
+
+def check_delay(nk: object, name: str = "nk") -> int | None:
+    """Validate an input-delay option: a non-negative integer or ``"auto"`` (returns None)."""
+    from engine_core.errors import ConfigError  # local: keep this module's imports numeric
+
+    if nk == "auto":
+        return None
+    if isinstance(nk, bool) or not isinstance(nk, (int, np.integer)) or nk < 0:
+        raise ConfigError(name, f"must be a non-negative integer number of samples or 'auto', got {nk!r}")
+    return int(nk)
+
+
+def estimate_delay(u: np.ndarray, y: np.ndarray, dt_s: float, *, n: int = 2, max_delay: int | None = None) -> int:
+    """Input delay (samples) giving the best free-run fit of a 2nd-order output-error model.
+
+    Every delay 0..``max_delay`` (default :data:`MAX_AUTO_DELAY_S` / dt) is fitted
+    (:func:`linear_oe`, a few iterations each) and the one with the lowest simulation
+    error on the record wins; a larger delay must lower the error by 0.5 % to be chosen,
+    so a delay-free plant keeps 0. Cross-correlation is not used: with a low-pass plant
+    its peak sits at the group delay, not at the dead time.
+    """
+    top = max_delay if max_delay is not None else max(round(MAX_AUTO_DELAY_S / dt_s), 1)
+    top = max(0, min(top, u.shape[0] // 20))
+    best_k, best_cost = 0, np.inf
+    for k in range(top + 1):
+        res = linear_oe(u, y, n, k, max_nfev=6)
+        cost = float(np.sum((oe_output(res.b, res.f, u, np.zeros(0)) - y) ** 2))
+        if cost < 0.995 * best_cost:
+            best_k, best_cost = k, cost
+    return best_k

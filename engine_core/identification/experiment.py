@@ -30,6 +30,22 @@ from engine_core.plant.params import LimitParams, SensorParams
 #: Torque swing the automatic excitation amplitude aims at [Nm].
 TARGET_TORQUE_SWING_NM = 12.0
 SETTLE_WINDOW_S = 0.5
+#: Steady-state history kept in front of each excitation, s. The records start at rest at
+#: the operating point (deviations 0), and the chirps start with a step (cos 0 = 1): with this
+#: history the anti-alias decimation sees that step and the models start from the right
+#: (zero) initial condition. Held-out fits are scored on the excitation samples only.
+PRE_HISTORY_S = 0.2
+
+#: Estimator options of the bench. The engine has a 30 ms induction-to-power dead time (plus
+#: the 20 ms ETC lag), so every model gets an explicit input delay picked from the estimation
+#: record (``nk="auto"``: best 2nd-order output-error fit over 0..0.1 s; 4 samples = 40 ms at
+#: 100 Hz). The estimators' own default stays the paper's nk = 0 (Eq. 19/20, direct term u(t)).
+BENCH_OPTIONS: dict[str, dict[str, Any]] = {
+    "ss": {"nk": "auto"},
+    "narx": {"nk": "auto"},
+    "hw": {"nk": "auto"},
+    "tf": {"nk": "auto"},
+}
 
 
 @dataclass(frozen=True)
@@ -111,7 +127,8 @@ def run_record(config: IdentificationConfig, kind: str, amplitude: float, lowpas
 
 
 def _model_io(rec: Record, config: IdentificationConfig, u0: float, y0: float) -> tuple[np.ndarray, np.ndarray]:
-    sl = slice(rec.excitation_start, None)
+    """Input/output deviations from ``PRE_HISTORY_S`` before the excitation to the end."""
+    sl = slice(max(0, rec.excitation_start - round(PRE_HISTORY_S * 1000)), None)
     y = rec.torque_reconstructed_nm if config.output == "reconstructed" else rec.channels["torque_flange_nm"]
     return rec.channels["throttle_command_deg"][sl] - u0, y[sl] - y0
 
@@ -175,7 +192,9 @@ def run_identification(
         if should_cancel is not None and should_cancel():
             return {"cancelled": True, "channels": est.channels, "summary": summary, "models": models}
         progress(0.4 + 0.6 * j / len(config.methods), f"fitting {method}")
-        options: dict[str, Any] = {"order": config.ss_order} if method == "ss" else {}
+        options: dict[str, Any] = dict(BENCH_OPTIONS.get(method, {}))
+        if method == "ss":
+            options["order"] = config.ss_order
         model = identify(method, u=u, y=y, dt_s=1e-3, u_val=first_val[0], y_val=first_val[1],
                          decimate_to_hz=config.decimate_to_hz, **options).with_offsets(u0, y0)
         entry: dict[str, Any] = {
@@ -183,10 +202,14 @@ def run_identification(
             "elapsed_s": model.report.elapsed_s,
             "converged": model.report.converged,
             "warnings": list(model.report.warnings),
+            "input_delay_samples": model.report.input_delay,
+            "input_delay_s": None if model.report.input_delay is None else model.report.input_delay * model.dt_s,
         }
         for name, (uv, yv) in held_out.items():
             ud, yd = decimate(uv, factor), decimate(yv, factor)
-            entry[f"fit_percent_{name}"] = fit_percent(yd, model.simulate(ud))
+            # From rest (the record starts in steady state); scored from the excitation on.
+            first = (records[name].excitation_start - (records[name].channels["time_s"].size - uv.size)) // factor
+            entry[f"fit_percent_{name}"] = fit_percent(yd[first:], model.simulate(ud)[first:])
         zeros, poles = getattr(model, "zeros", None), getattr(model, "poles", None)
         if zeros is not None and poles is not None:
             entry["zeros"] = [[float(np.real(z)), float(np.imag(z))] for z in zeros]

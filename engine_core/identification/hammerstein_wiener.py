@@ -198,7 +198,7 @@ def _check_int(name: str, value: Any, low: int) -> int:
     return int(value)
 
 
-def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int = 2, nf: int = 2, nk: int = 1, n_breakpoints_in: int = 10, n_breakpoints_out: int = 10, max_nfev: int = 100) -> tuple[dict[str, Any], FitReport]:
+def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int = 2, nf: int = 2, nk: int | str = 1, n_breakpoints_in: int = 10, n_breakpoints_out: int = 10, max_nfev: int = 100) -> tuple[dict[str, Any], FitReport]:
     """Hammerstein-Wiener fit by nonlinear least squares on the simulation error.
 
     Parameters
@@ -209,6 +209,9 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
         Sample time, s.
     nb, nf, nk : int
         Zeros, poles and input delay (samples) of the linear block (nb + 1 B coefficients).
+        ``nk="auto"`` picks the delay by
+        :func:`~engine_core.identification._oe.estimate_delay` (best free-run fit of a
+        2nd-order output-error model over 0..0.1 s); the bench experiment uses it.
     n_breakpoints_in, n_breakpoints_out : int
         Breakpoints of the input and output piecewise-linear maps (>= 2).
     max_nfev : int
@@ -222,7 +225,7 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
     """
     nb = _check_int("nb", nb, 0)
     nf = _check_int("nf", nf, 1)
-    nk = _check_int("nk", nk, 0)
+    nk = _oe.estimate_delay(u, y, dt_s) if nk == "auto" else _check_int("nk", nk, 0)
     n_in = _check_int("n_breakpoints_in", n_breakpoints_in, 2)
     n_out = _check_int("n_breakpoints_out", n_breakpoints_out, 2)
     n_par = n_in + n_out + nb + nf
@@ -297,4 +300,4 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
     if np.any(np.diff(v_out) * np.sign(v_out[-1] - v_out[0]) < 0):
         warnings.append("output nonlinearity is not monotonic; y_init inversion is approximate")
     params = {"x_in": freeze(x_in), "v_in": freeze(v_in), "b": freeze(b), "f": freeze(f), "x_out": freeze(x_out), "v_out": freeze(v_out)}
-    return params, FitReport(converged=converged, warnings=tuple(warnings), order=nf)
+    return params, FitReport(converged=converged, warnings=tuple(warnings), order=nf, input_delay=nk)

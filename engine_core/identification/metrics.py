@@ -158,6 +158,8 @@ class FitReport:
         Model order (state dimension, number of poles).
     horizons : tuple of int or None
         Past and future block-Hankel horizons of the subspace step.
+    input_delay : int or None
+        Pure input delay of the model, samples at the model sample time (chosen or given).
     """
 
     fit_percent: float = float("nan")
@@ -179,6 +181,7 @@ class FitReport:
     singular_values: tuple[float, ...] | None = None
     order: int | None = None
     horizons: tuple[int, int] | None = None
+    input_delay: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (tuples become lists; floats are exact)."""

@@ -58,11 +58,18 @@ class StateSpaceModel(DiscreteLinearModel):
     ----------
     a, b, c, d : ndarray
         Shapes (n, n), (n, 1), (1, n), (1, 1); output units per input unit for D.
+        These describe the delay-free part of order n.
     x0 : ndarray, shape (n,)
         Initial state estimated on the estimation record (used for its fit only;
         :meth:`simulate` starts from rest unless ``y_init`` is given).
-    k : ndarray, shape (n, 1)
-        Observer gain used by :meth:`predict`.
+    k : ndarray, shape (n + input_delay, 1)
+        Observer gain of the full (delay-augmented) model, used by :meth:`predict`.
+    input_delay : int
+        Pure input delay :math:`n_k` in samples, :math:`y = q^{-n_k} G(q) u`; 0 is the
+        paper's Eq. (19). :meth:`discrete_matrices` (and so :meth:`simulate`,
+        :meth:`make_stepper`, :meth:`to_control`, :attr:`poles`, :attr:`zeros`) is the full
+        model of order n + n_k: the delay is a shift chain in front of (A, B, C, D), which
+        adds n_k poles at z = 0 and no finite zero.
     """
 
     method = "ss"
@@ -73,9 +80,10 @@ class StateSpaceModel(DiscreteLinearModel):
     d: np.ndarray
     x0: np.ndarray
     k: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+    input_delay: int = 0
 
     def discrete_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.a, self.b, self.c, self.d
+        return with_input_delay(self.a, self.b, self.c, self.d, self.input_delay)
 
     @property
     def k_gain(self) -> np.ndarray:
@@ -83,14 +91,27 @@ class StateSpaceModel(DiscreteLinearModel):
 
     @property
     def order(self) -> int:
-        """State dimension n."""
+        """State dimension n of the delay-free part (the full model has n + input_delay)."""
         return int(self.a.shape[0])
 
+    @property
+    def zeros(self) -> np.ndarray:
+        """Discrete zeros (z-plane); those of the delay-free part, as the delay adds none.
+
+        Computed from (a, b, c, d) rather than from the augmented realisation, whose
+        numerator has round-off leading coefficients that would show as huge spurious zeros.
+        """
+        num, _ = _linear.ss_to_tf(self.a, self.b, self.c, self.d)
+        nz = np.trim_zeros(num, "f")
+        return np.roots(nz) if nz.size > 1 else np.zeros(0, dtype=complex)
+
     def estimation_output(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
-        return _linear.simulate(self.a, self.b, self.c, self.d, u, self.x0), False
+        return _linear.simulate(self.a, self.b, self.c, self.d, _oe.shift(u, self.input_delay), self.x0), False
 
     def _params_to_dict(self) -> dict[str, Any]:
-        return {name: getattr(self, name).tolist() for name in ("a", "b", "c", "d", "x0", "k")}
+        out: dict[str, Any] = {name: getattr(self, name).tolist() for name in ("a", "b", "c", "d", "x0", "k")}
+        out["input_delay"] = int(self.input_delay)
+        return out
 
     @classmethod
     def _params_from_dict(cls, d: Mapping[str, Any]) -> dict[str, Any]:
@@ -101,11 +122,29 @@ class StateSpaceModel(DiscreteLinearModel):
             "c": freeze(np.reshape(d["c"], (1, n))),
             "d": freeze(np.reshape(d["d"], (1, 1))),
             "x0": freeze(np.reshape(d["x0"], (n,))),
-            "k": freeze(np.reshape(d["k"], (n, 1))),
+            "k": freeze(np.reshape(d["k"], (-1, 1))),
+            "input_delay": int(d.get("input_delay", 0)),
         }
 
 
 MODEL_CLASSES["ss"] = StateSpaceModel
+
+
+def with_input_delay(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, nk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Realisation of :math:`q^{-n_k} G` with a shift chain ``[x; u(t-1); ..; u(t-n_k)]``."""
+    if nk == 0:
+        return a_mat, b_mat, c_mat, d_mat
+    n = a_mat.shape[0]
+    a_aug = np.zeros((n + nk, n + nk))
+    a_aug[:n, :n] = a_mat
+    a_aug[:n, n + nk - 1] = b_mat[:, 0]
+    a_aug[n + 1 :, n : n + nk - 1] = np.eye(nk - 1)
+    b_aug = np.zeros((n + nk, 1))
+    b_aug[n, 0] = 1.0
+    c_aug = np.zeros((1, n + nk))
+    c_aug[0, :n] = c_mat[0]
+    c_aug[0, n + nk - 1] = d_mat[0, 0]
+    return a_aug, b_aug, c_aug, np.zeros((1, 1))
 
 
 def _hankel(x: np.ndarray, first: int, rows: int, cols: int) -> np.ndarray:
@@ -193,7 +232,7 @@ def _refine(u: np.ndarray, y: np.ndarray, num: np.ndarray, den: np.ndarray, max_
     return results[int(np.argmin(costs))]
 
 
-def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | None = 2, horizon: int | None = None, refine: bool = True, max_nfev: int = 60) -> tuple[dict[str, Any], FitReport]:
+def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | None = 2, horizon: int | None = None, refine: bool = True, max_nfev: int = 60, nk: int | str = 0) -> tuple[dict[str, Any], FitReport]:
     """N4SID (+ refinement) on a checked, decimated record.
 
     Parameters
@@ -211,13 +250,20 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
         Follow the subspace step by simulation-error refinement.
     max_nfev : int
         Iteration budget of the refinement.
+    nk : int or "auto"
+        Pure input delay in samples, prepended to the order-n model (the subspace step and
+        the refinement see the input shifted by nk). 0 (default) is the paper's Eq. (19);
+        ``"auto"`` picks it by :func:`~engine_core.identification._oe.estimate_delay`
+        (best free-run fit of a 2nd-order output-error model over 0..0.1 s). The bench
+        experiment uses ``"auto"``.
 
     Returns
     -------
     params : dict
-        Keyword arguments of :class:`StateSpaceModel` (a, b, c, d, x0, k).
+        Keyword arguments of :class:`StateSpaceModel` (a, b, c, d, x0, k, input_delay).
     report : FitReport
-        Preliminary report: converged, warnings, singular values, order, horizons.
+        Preliminary report: converged, warnings, singular values, order, horizons,
+        input_delay.
     """
     if order is not None and (isinstance(order, bool) or int(order) != order or order < 1):
         raise ConfigError("order", f"must be a positive integer or None, got {order!r}")
@@ -230,6 +276,11 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
             f"most order {i}; increase 'horizon'"
         )
     check_min_samples(u.shape[0], 2 * i + 4 * i, f"a subspace horizon of {i}")
+    delay = _oe.check_delay(nk)
+    if delay is None:
+        delay = _oe.estimate_delay(u, y, dt_s)
+    u_full = u
+    u = _oe.shift(u, delay)
     u_svd, s = subspace_observability(u, y, i)
     n = choose_order(s, min(MAX_AUTO_ORDER, i - 1)) if order is None else int(order)
     if s[n - 1] <= 1e-12 * s[0]:
@@ -260,13 +311,15 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
         a_mat, b_mat, c_mat, d_mat = _linear.tf_to_observer_ss(res.b, res.f)
         free = _oe.oe_output(np.zeros(1), res.f, np.zeros(u.shape[0]), res.seed)
         x0 = _estimate_x0(a_mat, c_mat, free)
-    k_gain = _linear.fit_observer_gain(a_mat, b_mat, c_mat, d_mat, u, y)
-    params = {"a": freeze(a_mat), "b": freeze(b_mat), "c": freeze(c_mat), "d": freeze(d_mat), "x0": freeze(x0), "k": freeze(k_gain)}
+    k_gain = _linear.fit_observer_gain(*with_input_delay(a_mat, b_mat, c_mat, d_mat, delay), u_full, y)
+    params = {"a": freeze(a_mat), "b": freeze(b_mat), "c": freeze(c_mat), "d": freeze(d_mat), "x0": freeze(x0), "k": freeze(k_gain),
+              "input_delay": delay}
     report = FitReport(
         converged=converged,
         warnings=tuple(warnings),
         singular_values=tuple(float(v) for v in s),
         order=n,
         horizons=(i, i),
+        input_delay=delay,
     )
     return params, report

@@ -6,9 +6,11 @@ The model (paper Eq. 20) is
 
 .. math::
 
-    y(t) = F\\big(y(t-1), \\dots, y(t-n_a), u(t), u(t-1), \\dots, u(t-n_b)\\big),
+    y(t) = F\\big(y(t-1), \\dots, y(t-n_a), u(t-n_k), u(t-n_k-1), \\dots, u(t-n_k-n_b)\\big),
 
-note the direct term :math:`u(t)`. With the regressors standardised,
+with the input delay :math:`n_k = 0` by default, which is the paper's direct term :math:`u(t)`;
+a plant with dead time (the engine's induction-to-power delay) is better served by
+``nk > 0`` or ``nk="auto"`` (picked by a linear output-error fit over a grid of delays). With the regressors standardised,
 :math:`z = (\\varphi - \\mu)/\\sigma`, the output map is
 
 .. math::
@@ -23,10 +25,14 @@ the regressors, dilations from the cluster radii; sigmoid directions are random 
 and scaled to the data. The output weights :math:`(L, d, a)` are a ridge regression solved
 through the Cholesky factor of the normal equations. The number of units (``n_units=None``)
 is chosen by free-run fit on the last quarter of the estimation record. With
-``focus="simulation"`` the output weights are then refined on the free-run simulation
-error (equation error is biased under output noise).
+``focus="simulation"`` (default) a linear output-error model of the same orders is fitted
+first, its free-run output replaces the measured outputs in the regressors (simulation
+regressors, so the ridge step already approximates the simulation-error fit and is not
+biased by output noise), and the output weights are then refined on the free-run
+simulation error.
 
-Free run feeds the model's own outputs back; a stability guard bounds the output to the
+Free run starts from rest (zero past inputs and outputs, as the other models) unless past
+outputs are given, and feeds the model's own outputs back; a stability guard bounds the output to the
 training range widened by ``guard`` spans and flags divergence instead of returning NaN.
 
 References
@@ -45,8 +51,10 @@ import numba
 import numpy as np
 import scipy.linalg
 import scipy.optimize
+import scipy.signal
 
 from engine_core.errors import ConfigError
+from engine_core.identification import _oe
 from engine_core.identification._data import check_min_samples
 from engine_core.identification.base import (
     MODEL_CLASSES,
@@ -85,22 +93,23 @@ def _unit_sum(kind: int, z: np.ndarray, centres: np.ndarray, dil: np.ndarray, di
 
 
 @numba.njit(cache=True)
-def _free_run(kind: int, na: int, nb: int, u: np.ndarray, y_past: np.ndarray, mu: np.ndarray, sig: np.ndarray, lin: np.ndarray, bias: float, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray, weights: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
+def _free_run(kind: int, na: int, nb: int, nk: int, u: np.ndarray, y_past: np.ndarray, u_past: np.ndarray, mu: np.ndarray, sig: np.ndarray, lin: np.ndarray, bias: float, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray, weights: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
     n = u.shape[0]
     p = na + nb + 1
     y = np.empty(n)
     yb = y_past.copy()  # yb[0] = y(t-1)
-    ub = np.full(nb + 1, u[0])  # ub[0] = u(t)
+    ub = np.zeros(nk + nb + 1)  # in the loop ub[0] = u(t), ub[j] = u(t-j)
+    ub[: nk + nb] = u_past  # u_past[0] = u(-1); the shift below moves it to ub[1]
     z = np.empty(p)
     diverged = False
     for t in range(n):
-        for j in range(nb, 0, -1):
+        for j in range(nk + nb, 0, -1):
             ub[j] = ub[j - 1]
         ub[0] = u[t]
         for j in range(na):
             z[j] = (yb[j] - mu[j]) / sig[j]
         for j in range(nb + 1):
-            z[na + j] = (ub[j] - mu[na + j]) / sig[na + j]
+            z[na + j] = (ub[nk + j] - mu[na + j]) / sig[na + j]
         acc = bias
         for j in range(p):
             acc += lin[j] * z[j]
@@ -118,12 +127,12 @@ def _free_run(kind: int, na: int, nb: int, u: np.ndarray, y_past: np.ndarray, mu
     return y, diverged
 
 
-def regressors(u: np.ndarray, y: np.ndarray, na: int, nb: int) -> np.ndarray:
-    """Regressor matrix rows :math:`[y(t-1..t-n_a), u(t..t-n_b)]` for t >= max(na, nb)."""
-    start = max(na, nb)
+def regressors(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int = 0) -> np.ndarray:
+    """Regressor rows :math:`[y(t-1..t-n_a), u(t-n_k..t-n_k-n_b)]` for t >= max(na, nk + nb)."""
+    start = max(na, nk + nb)
     n = u.shape[0]
     cols = [y[start - k : n - k] for k in range(1, na + 1)]
-    cols += [u[start - k : n - k] for k in range(nb + 1)]
+    cols += [u[start - k : n - k] for k in range(nk, nk + nb + 1)]
     return np.column_stack(cols)
 
 
@@ -134,7 +143,9 @@ class NarxModel(IdentifiedModel):
     Attributes
     ----------
     na, nb : int
-        Output lags 1..na and input lags 0..nb.
+        Output lags 1..na and input lags nk..nk+nb.
+    nk : int
+        Input delay, samples (0: the paper's direct term u(t)).
     nonlinearity : {"wavelet", "sigmoid", "linear"}
     mu, sigma : ndarray, shape (na + nb + 2,)
         Regressor standardisation; the last entries are the output mean and scale.
@@ -166,6 +177,7 @@ class NarxModel(IdentifiedModel):
     directions: np.ndarray
     weights: np.ndarray
     y_bounds: np.ndarray = field(default_factory=lambda: freeze([-np.inf, np.inf]))
+    nk: int = 0
 
     def evaluate(self, phi: np.ndarray) -> np.ndarray:
         """Output map F on regressor rows ``phi`` (shape (n, na + nb + 1)), shape (n,)."""
@@ -193,8 +205,13 @@ class NarxModel(IdentifiedModel):
     def simulate_status(self, u: Any, *, y_init: float | np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Free run and divergence flag (True when the guard bounded the output)."""
         u_arr = input_array(u)
+        u_hold = 0.0 if y_init is None else float(u_arr[0])
+        return self._run(u_arr, self._past(y_init), np.full(self.nk + self.nb, u_hold))
+
+    def _run(self, u: np.ndarray, y_past: np.ndarray, u_past: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Free run from past outputs ``y_past`` and inputs ``u_past`` (both most recent first)."""
         y, diverged = _free_run(
-            _KIND[self.nonlinearity], self.na, self.nb, u_arr, self._past(y_init), self.mu, self.sigma,
+            _KIND[self.nonlinearity], self.na, self.nb, self.nk, u, y_past, u_past, self.mu, self.sigma,
             self.lin, float(self.bias), self.centres, self.dilation, self.directions, self.weights,
             float(self.y_bounds[0]), float(self.y_bounds[1]),
         )
@@ -208,8 +225,9 @@ class NarxModel(IdentifiedModel):
         u : array_like, shape (n_samples,)
             Input deviation at the model sample time.
         y_init : float or array_like, optional
-            Past outputs (most recent last; a scalar is held); inputs before t = 0 are held
-            at ``u[0]``. None means zero past outputs.
+            Past outputs (most recent last; a scalar is held), with the inputs before t = 0
+            held at ``u[0]``. None starts from rest: zero past outputs and inputs (as the
+            linear models).
 
         Returns
         -------
@@ -221,11 +239,11 @@ class NarxModel(IdentifiedModel):
     def predict(self, u: Any, y: Any, horizon: int) -> np.ndarray:
         """k-step-ahead prediction: the model is iterated k times from measured outputs.
 
-        Samples ``t < max(na, nb) + k - 1`` repeat the measured output.
+        Samples ``t < max(na, nk + nb) + k - 1`` repeat the measured output.
         """
         u_arr, y_arr = prediction_pair(u, y)
         k = check_horizon(horizon)
-        start = max(self.na, self.nb)
+        start = max(self.na, self.nk + self.nb)
         n = u_arr.shape[0]
         # preds[j][t] = prediction of y(t) from outputs measured up to t - j.
         preds = [y_arr]
@@ -233,18 +251,19 @@ class NarxModel(IdentifiedModel):
             yj = y_arr.copy()
             lagged = np.column_stack(
                 [preds[max(j - i, 0)][start - i : n - i] for i in range(1, self.na + 1)]
-                + [u_arr[start - i : n - i] for i in range(self.nb + 1)]
+                + [u_arr[start - i : n - i] for i in range(self.nk, self.nk + self.nb + 1)]
             )
             yj[start:] = np.clip(self.evaluate(lagged), self.y_bounds[0], self.y_bounds[1])
             preds.append(yj)
         return preds[k]
 
     def make_stepper(self, y_init: float | np.ndarray | None = None) -> NarxStepper:
-        """Stepper as :meth:`simulate`: past inputs held at the first input, outputs ``y_init``."""
-        return NarxStepper(self, self._past(y_init))
+        """Stepper as :meth:`simulate`: from rest, or past outputs ``y_init`` with the inputs
+        held at the first input."""
+        return NarxStepper(self, self._past(y_init), hold_first_input=y_init is not None)
 
     def _params_to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"na": self.na, "nb": self.nb, "nonlinearity": self.nonlinearity, "bias": float(self.bias)}
+        out: dict[str, Any] = {"na": self.na, "nb": self.nb, "nk": self.nk, "nonlinearity": self.nonlinearity, "bias": float(self.bias)}
         for name in ("mu", "sigma", "lin", "centres", "dilation", "directions", "weights", "y_bounds"):
             out[name] = getattr(self, name).tolist()
         out["n_units"] = int(self.weights.size)
@@ -254,7 +273,7 @@ class NarxModel(IdentifiedModel):
     def _params_from_dict(cls, d: Mapping[str, Any]) -> dict[str, Any]:
         p = int(d["na"]) + int(d["nb"]) + 1
         k = int(d["n_units"])
-        kw: dict[str, Any] = {"na": int(d["na"]), "nb": int(d["nb"]), "nonlinearity": str(d["nonlinearity"]), "bias": float(d["bias"])}
+        kw: dict[str, Any] = {"na": int(d["na"]), "nb": int(d["nb"]), "nk": int(d.get("nk", 0)), "nonlinearity": str(d["nonlinearity"]), "bias": float(d["bias"])}
         for name in ("mu", "sigma", "lin", "dilation", "weights", "y_bounds"):
             kw[name] = freeze(d[name])
         kw["centres"] = freeze(np.reshape(d["centres"], (k, p)))
@@ -266,24 +285,26 @@ MODEL_CLASSES["narx"] = NarxModel
 
 
 class NarxStepper:
-    """Sample-by-sample NARX runner; ``step(u_k)`` uses the direct term u(k)."""
+    """Sample-by-sample NARX runner; ``step(u_k)`` uses u(k - nk) .. u(k - nk - nb)."""
 
-    def __init__(self, model: NarxModel, y_past: np.ndarray) -> None:
+    def __init__(self, model: NarxModel, y_past: np.ndarray, *, hold_first_input: bool = False) -> None:
         self._model = model
         self._y = list(np.asarray(y_past, dtype=float))  # [y(k-1), ..., y(k-na)]
-        self._u: list[float] | None = None  # [u(k-1), ..., u(k-nb)], held at the first input
+        # [u(k-1), ..., u(k-nk-nb)]: zero from rest, or held at the first input.
+        self._u: list[float] | None = None if hold_first_input else [0.0] * (model.nk + model.nb)
 
     def step(self, u_k: float) -> float:
         """Advance one sample with input ``u_k``; return y(k)."""
         m = self._model
         if self._u is None:
-            self._u = [float(u_k)] * m.nb
-        phi = np.array([[*self._y, float(u_k), *self._u]])
+            self._u = [float(u_k)] * (m.nk + m.nb)
+        u_all = [float(u_k), *self._u]
+        phi = np.array([[*self._y, *u_all[m.nk :]]])
         y_k = float(np.clip(m.evaluate(phi)[0], m.y_bounds[0], m.y_bounds[1]))
         if m.na:
             self._y = [y_k, *self._y[:-1]]
-        if m.nb:
-            self._u = [float(u_k), *self._u[:-1]]
+        if self._u:
+            self._u = u_all[:-1]
         return y_k
 
 
@@ -317,10 +338,17 @@ def _ridge(features: np.ndarray, target: np.ndarray, ridge: float) -> np.ndarray
     return np.asarray(scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram), features.T @ target))
 
 
-def _build(u: np.ndarray, y: np.ndarray, dt_s: float, na: int, nb: int, nonlinearity: str, n_units: int, ridge: float, seed: int, guard: float) -> NarxModel:
-    """Equation-error fit with a fixed number of units."""
-    phi = regressors(u, y, na, nb)
-    target = y[max(na, nb) :]
+def _build(u: np.ndarray, y: np.ndarray, dt_s: float, na: int, nb: int, nk: int, nonlinearity: str, n_units: int, ridge: float, seed: int, guard: float, start: tuple[np.ndarray, np.ndarray] | None = None) -> NarxModel:
+    """Ridge fit with a fixed number of units.
+
+    Without ``start`` all output weights are an equation-error ridge fit. With a linear
+    output-error start ``(weights, y_sim)`` (raw weights on ``[y lags, u lags]`` and its
+    free-run output), the linear part is that model, the output lags are its simulated
+    outputs (simulation regressors) and only the units and bias are fitted, on the
+    residual ``y - y_sim``: the start reproduces the linear output-error model exactly.
+    """
+    phi = regressors(u, y if start is None else start[1], na, nb, nk)
+    target = y[max(na, nk + nb) :]
     y_sig = float(np.std(y)) or 1.0
     mu = np.concatenate([np.full(na, np.mean(y)), np.full(nb + 1, np.mean(u)), [np.mean(y)]])
     sig = np.concatenate([np.full(na, y_sig), np.full(nb + 1, np.std(u)), [y_sig]])
@@ -343,15 +371,41 @@ def _build(u: np.ndarray, y: np.ndarray, dt_s: float, na: int, nb: int, nonlinea
         units = 1.0 / (1.0 + np.exp(-(z @ dirs.T + dil)))
     else:
         units = np.zeros((z.shape[0], 0))
-    features = np.hstack([z, np.ones((z.shape[0], 1)), units])
-    theta = _ridge(features, (target - mu[p]) / sig[p], ridge)
+    if start is None:
+        features = np.hstack([z, np.ones((z.shape[0], 1)), units])
+        theta = _ridge(features, (target - mu[p]) / sig[p], ridge)
+    else:
+        w_lin = start[0]
+        lin = w_lin * sig[:p] / sig[p]
+        bias0 = (float(w_lin @ mu[:p]) - mu[p]) / sig[p]
+        resid = (target - phi @ w_lin) / sig[p]
+        extra = _ridge(units, resid, ridge) if units.shape[1] else np.zeros(0)
+        theta = np.concatenate([lin, [bias0], extra])
     span = float(np.ptp(y)) or 1.0
     bounds = np.array([float(np.min(y)) - guard * span, float(np.max(y)) + guard * span])
     return NarxModel(
         dt_s=dt_s, na=na, nb=nb, nonlinearity=nonlinearity, mu=freeze(mu), sigma=freeze(sig),
         lin=freeze(theta[:p]), bias=float(theta[p]), centres=freeze(centres), dilation=freeze(dil),
-        directions=freeze(dirs), weights=freeze(theta[p + 1 :]), y_bounds=freeze(bounds),
+        directions=freeze(dirs), weights=freeze(theta[p + 1 :]), y_bounds=freeze(bounds), nk=nk,
     )
+
+
+def _linear_start(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> tuple[np.ndarray, np.ndarray]:
+    """Linear output-error model with the NARX orders (F: na, B: nb + 1 after nk).
+
+    Returns its raw regressor weights ``[-f_1..-f_na, b_nk..b_nk+nb]`` and free-run output.
+    """
+    if na == 0:
+        b = _oe.numerator_fit(u, y, np.ones(1), nb + 1, nk)
+        f = np.ones(1)
+    else:
+        b0, f0 = _oe.arx_fit(u, y, na, nb + 1, nk)
+        f0 = _oe.stabilised(f0)
+        b0 = _oe.numerator_fit(u, y, f0, nb + 1, nk)
+        res = _oe.refine_oe(u, y, b0, f0, delay=nk, fit_seed=False, max_nfev=50)
+        b, f = res.b, res.f
+    weights = np.concatenate([-f[1:], b[nk : nk + nb + 1]])
+    return weights, _oe.oe_output(b, f, u, np.zeros(0))
 
 
 def _refine_simulation(model: NarxModel, u: np.ndarray, y: np.ndarray, max_nfev: int) -> tuple[NarxModel, bool, str]:
@@ -373,7 +427,7 @@ def _refine_simulation(model: NarxModel, u: np.ndarray, y: np.ndarray, max_nfev:
     return with_theta(sol.x), bool(sol.status > 0), str(sol.message)
 
 
-def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int = 2, nonlinearity: Nonlinearity = "wavelet", n_units: int | None = None, ridge: float = 1e-6, focus: Literal["prediction", "simulation"] = "simulation", max_nfev: int = 30, seed: int = 0, guard: float = 2.0) -> tuple[dict[str, Any], FitReport]:
+def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int = 2, nk: int | str = 0, nonlinearity: Nonlinearity = "wavelet", n_units: int | None = None, ridge: float = 1e-6, focus: Literal["prediction", "simulation"] = "simulation", max_nfev: int = 30, seed: int = 0, guard: float = 2.0) -> tuple[dict[str, Any], FitReport]:
     """Nonlinear ARX fit (paper Eq. 20).
 
     Parameters
@@ -383,8 +437,12 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
     dt_s : float
         Sample time, s.
     na, nb : int
-        Output lags y(t-1..t-na) and input lags u(t..t-nb) (nb + 1 input regressors,
-        including the direct term u(t)).
+        Output lags y(t-1..t-na) and input lags u(t-nk..t-nk-nb) (nb + 1 input regressors).
+    nk : int or "auto"
+        Input delay, samples. 0 (default) keeps the paper's direct term u(t) (Eq. 20);
+        ``"auto"`` picks it by :func:`~engine_core.identification._oe.estimate_delay`
+        (best free-run fit of a 2nd-order output-error model over 0..0.1 s). The bench
+        experiment uses ``"auto"``.
     nonlinearity : {"wavelet", "sigmoid", "linear"}
         Output map; ``"linear"`` is plain ARX with a direct term.
     n_units : int or None
@@ -393,7 +451,8 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
     ridge : float
         Relative ridge weight :math:`\\lambda / (\\mathrm{tr}(F^TF)/p)` on the output weights.
     focus : {"prediction", "simulation"}
-        ``"simulation"`` (default) refines the output weights on the free-run error;
+        ``"simulation"`` (default): ridge fit on simulation regressors of a linear
+        output-error start, then the output weights refined on the free-run error;
         ``"prediction"`` keeps the equation-error (one-step) fit, faster but noise-biased.
     max_nfev : int
         Budget of the simulation refinement.
@@ -420,25 +479,34 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
         raise ConfigError("n_units", f"must be a positive integer or None, got {n_units!r}")
     p = na + nb + 1
     k_max = max(AUTO_UNITS) if n_units is None else int(n_units)
-    check_min_samples(u.shape[0], max(na, nb) + 10 * (p + 1 + k_max), f"NARX na={na}, nb={nb} with {k_max} units")
+    delay = _oe.check_delay(nk)
+    if delay is None:
+        delay = _oe.estimate_delay(u, y, dt_s)
+    check_min_samples(u.shape[0], max(na, delay + nb) + 10 * (p + 1 + k_max), f"NARX na={na}, nb={nb}, nk={delay} with {k_max} units")
     warnings: list[str] = []
+    start = _linear_start(u, y, na, nb, delay) if focus == "simulation" else None
     if nonlinearity == "linear":
         chosen = 0
     elif n_units is None:
         cut = (3 * u.shape[0]) // 4
+        m_past = delay + nb
         scores = []
         for k in AUTO_UNITS:
-            trial = _build(u[:cut], y[:cut], dt_s, na, nb, nonlinearity, k, ridge, seed, guard)
-            y_sim, diverged = trial.simulate_status(u[cut:], y_init=y[cut - na : cut] if na else None)
+            trial = _build(u[:cut], y[:cut], dt_s, na, nb, delay, nonlinearity, k, ridge, seed, guard,
+                           None if start is None else (start[0], start[1][:cut]))
+            # The held-out quarter starts from the measured past outputs and inputs.
+            y_past = y[cut - na : cut][::-1].copy() if na else np.zeros(0)
+            u_past = u[cut - m_past : cut][::-1].copy() if m_past else np.zeros(0)
+            y_sim, diverged = trial._run(u[cut:], y_past, u_past)
             scores.append(-np.inf if diverged else fit_percent(y[cut:], y_sim))
         chosen = AUTO_UNITS[int(np.argmax(scores))]
     else:
         chosen = int(n_units)
-    model = _build(u, y, dt_s, na, nb, nonlinearity, chosen, ridge, seed, guard)
+    model = _build(u, y, dt_s, na, nb, delay, nonlinearity, chosen, ridge, seed, guard, start)
     converged = True
     if focus == "simulation":
         model, converged, message = _refine_simulation(model, u, y, max_nfev)
         if not converged:
             warnings.append(f"simulation-error refinement did not converge: {message}")
-    params = {name: getattr(model, name) for name in ("na", "nb", "nonlinearity", "mu", "sigma", "lin", "bias", "centres", "dilation", "directions", "weights", "y_bounds")}
-    return params, FitReport(converged=converged, warnings=tuple(warnings), order=na)
+    params = {name: getattr(model, name) for name in ("na", "nb", "nk", "nonlinearity", "mu", "sigma", "lin", "bias", "centres", "dilation", "directions", "weights", "y_bounds")}
+    return params, FitReport(converged=converged, warnings=tuple(warnings), order=na, input_delay=delay)

@@ -20,6 +20,12 @@ linear least squares.
 The disturbance observer needs :math:`G^{-1}` to be stable, hence the constraint: a
 non-minimum-phase estimate has its right-half-plane zeros reflected, :math:`z \\to -\\bar z`,
 and is refitted under the constraint; the report says so.
+
+A plant with dead time (the engine's induction-to-power delay) fitted without a delay
+gets a right-half-plane zero that approximates :math:`e^{-s t_d}`; reflecting it costs fit.
+With ``nk`` (samples, or ``"auto"``) the model is :math:`G(s) e^{-s\\,n_k T}`: the delay is
+explicit (exact in the ZOH discretisation: :math:`z^{-n_k} G_{zoh}(z)`, no Pade) and the
+minimum-phase rational part only has to describe the remaining lag.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ import scipy.optimize
 import scipy.signal
 
 from engine_core.errors import ConfigError
-from engine_core.identification import _linear, n4sid
+from engine_core.identification import _linear, _oe, n4sid
 from engine_core.identification._data import check_min_samples
 from engine_core.identification._linear_model import DiscreteLinearModel
 from engine_core.identification.base import MODEL_CLASSES, freeze
@@ -56,8 +62,14 @@ class TransferFunctionModel(DiscreteLinearModel):
     ----------
     num, den : ndarray
         Coefficients in descending powers of s (``den`` monic); output units per input unit.
-    k : ndarray, shape (n, 1)
-        Observer gain of the discretised model, used by :meth:`predict`.
+        They are the rational part G(s); :attr:`poles`, :attr:`zeros`, :attr:`dc_gain` and
+        :meth:`to_control` describe it alone.
+    k : ndarray, shape (n + input_delay, 1)
+        Observer gain of the discretised model (delay included), used by :meth:`predict`.
+    input_delay : int
+        Input dead time in samples of ``dt_s`` (:attr:`delay_s` in seconds); the model is
+        ``G(s) exp(-s * delay_s)``. :meth:`simulate`, :meth:`make_stepper` and
+        :meth:`discrete_matrices` include it.
     """
 
     method = "tf"
@@ -65,10 +77,17 @@ class TransferFunctionModel(DiscreteLinearModel):
     num: np.ndarray
     den: np.ndarray
     k: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+    input_delay: int = 0
     _mats: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_mats", tuple(freeze(m) for m in _zoh(self.num, self.den, self.dt_s)))
+        mats = n4sid.with_input_delay(*_zoh(self.num, self.den, self.dt_s), self.input_delay)
+        object.__setattr__(self, "_mats", tuple(freeze(m) for m in mats))
+
+    @property
+    def delay_s(self) -> float:
+        """Input dead time, s (``input_delay * dt_s``)."""
+        return float(self.input_delay * self.dt_s)
 
     def discrete_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self._mats
@@ -99,16 +118,20 @@ class TransferFunctionModel(DiscreteLinearModel):
         return float(self.num[-1] / self.den[-1])
 
     def to_control(self) -> control.TransferFunction:
-        """python-control continuous transfer function."""
+        """python-control continuous transfer function of the rational part G(s).
+
+        The dead time :attr:`delay_s` is not included (python-control has no exact delay);
+        add it as needed, e.g. ``control.pade(model.delay_s, n)``.
+        """
         return control.tf(self.num.tolist(), self.den.tolist())
 
     def _params_to_dict(self) -> dict[str, Any]:
-        return {"num": self.num.tolist(), "den": self.den.tolist(), "k": self.k.tolist()}
+        return {"num": self.num.tolist(), "den": self.den.tolist(), "k": self.k.tolist(), "input_delay": int(self.input_delay)}
 
     @classmethod
     def _params_from_dict(cls, d: Mapping[str, Any]) -> dict[str, Any]:
-        n = len(d["den"]) - 1
-        return {"num": freeze(d["num"]), "den": freeze(d["den"]), "k": freeze(np.reshape(d["k"], (n, 1)))}
+        return {"num": freeze(d["num"]), "den": freeze(d["den"]), "k": freeze(np.reshape(d["k"], (-1, 1))),
+                "input_delay": int(d.get("input_delay", 0))}
 
 
 MODEL_CLASSES["tf"] = TransferFunctionModel
@@ -183,7 +206,7 @@ def _numerator_ls(u: np.ndarray, y: np.ndarray, den: np.ndarray, n_zeros: int, o
     return np.asarray(theta)
 
 
-def fit_transfer_function(u: np.ndarray, y: np.ndarray, dt_s: float, *, n_poles: int = 3, n_zeros: int = 1, enforce_minimum_phase: bool = True, max_nfev: int = 200) -> tuple[dict[str, Any], FitReport]:
+def fit_transfer_function(u: np.ndarray, y: np.ndarray, dt_s: float, *, n_poles: int = 3, n_zeros: int = 1, enforce_minimum_phase: bool = True, max_nfev: int = 200, nk: int | str = 0) -> tuple[dict[str, Any], FitReport]:
     """Continuous transfer function by simulation-error least squares.
 
     Parameters
@@ -199,11 +222,15 @@ def fit_transfer_function(u: np.ndarray, y: np.ndarray, dt_s: float, *, n_poles:
         plane (True, default); with False the model is only checked and flagged.
     max_nfev : int
         Iteration budget of each nonlinear least-squares run.
+    nk : int or "auto"
+        Input dead time in samples (0 default: no delay). ``"auto"`` picks it by
+        :func:`~engine_core.identification._oe.estimate_delay` (best free-run fit of a
+        2nd-order output-error model over 0..0.1 s); the bench experiment uses it.
 
     Returns
     -------
     params : dict
-        Keyword arguments of :class:`TransferFunctionModel` (num, den, k).
+        Keyword arguments of :class:`TransferFunctionModel` (num, den, k, input_delay).
     report : FitReport
         Preliminary report with warnings about non-minimum-phase zeros.
     """
@@ -212,6 +239,11 @@ def fit_transfer_function(u: np.ndarray, y: np.ndarray, dt_s: float, *, n_poles:
     if isinstance(n_zeros, bool) or int(n_zeros) != n_zeros or not 0 <= n_zeros < n_poles:
         raise ConfigError("n_zeros", f"must be an integer in [0, n_poles - 1] = [0, {n_poles - 1}], got {n_zeros!r}")
     check_min_samples(u.shape[0], 10 * (n_poles + n_zeros + 1), f"{n_poles} poles and {n_zeros} zeros")
+    delay = _oe.check_delay(nk)
+    if delay is None:
+        delay = _oe.estimate_delay(u, y, dt_s)
+    u_full = u
+    u = _oe.shift(u, delay)
     ss_params, _ = n4sid.fit_state_space(u, y, dt_s, order=n_poles, horizon=max(10, 2 * n_poles))
     s_poles = _continuous_poles(np.linalg.eigvals(ss_params["a"]), dt_s)
     omega0 = float(np.exp(np.mean(np.log(np.abs(s_poles)))))
@@ -263,6 +295,6 @@ def fit_transfer_function(u: np.ndarray, y: np.ndarray, dt_s: float, *, n_poles:
     converged = bool(sol.status > 0)
     if not converged:
         warnings.append(f"transfer-function fit did not converge: {sol.message}")
-    k_gain = _linear.fit_observer_gain(*_zoh(num, den, dt_s), u, y)
-    params = {"num": freeze(num), "den": freeze(den), "k": freeze(k_gain)}
-    return params, FitReport(converged=converged, warnings=tuple(warnings), order=n_poles)
+    k_gain = _linear.fit_observer_gain(*n4sid.with_input_delay(*_zoh(num, den, dt_s), delay), u_full, y)
+    params = {"num": freeze(num), "den": freeze(den), "k": freeze(k_gain), "input_delay": delay}
+    return params, FitReport(converged=converged, warnings=tuple(warnings), order=n_poles, input_delay=delay)
