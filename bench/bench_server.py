@@ -5,28 +5,46 @@ Prints p50/p99 latency of ``GET /api/runs``, ``GET /api/runs/{id}`` and ``POST /
 one live session watched by 10 WebSocket clients.  Floors: p99 < 200 ms for list/get, no
 stalled frames (no gap > 0.5 s), >= 10 frames/s per watcher.
 
+The load generator shares the machine's cores with the server, so it is kept cheap and its
+cost is reported: the 50 clients run as ``LOAD_PROCS`` OS processes, each an asyncio loop
+(uvloop when installed) of keep-alive HTTP/1.1 connections on raw streams with prebuilt
+requests.  Beside the figures the benchmark prints the CPU time of the load generator, the
+server process, its simulation workers and everything else on the machine over the load
+window (from ``/proc``), so contention from unrelated processes is visible.
+
 Run: ``python bench/bench_server.py`` (about 30 s).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import json
+import multiprocessing as mp
+import os
+import resource
 import statistics
 import sys
 import tempfile
 import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
 
 import httpx
 import websockets
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
 from server.testing import start_server, stop_server
 
 N_CLIENTS = 50
+LOAD_PROCS = 2
 LOAD_S = 8.0
 N_WATCHERS = 10
 WATCH_S = 6.0
+NAMES = ("GET /api/runs", "GET /api/runs/{id}", "POST /api/runs")
 
 
 def pct(values: list[float], q: float) -> float:
@@ -34,35 +52,138 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))] if s else float("nan")
 
 
-async def load(base: str, run_id: str) -> dict[str, list[float]]:
-    lat: dict[str, list[float]] = {"GET /api/runs": [], "GET /api/runs/{id}": [], "POST /api/runs": []}
+def _cpu_self_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+# --- the load generator (runs in LOAD_PROCS child processes) ------------------------------
+def _requests(host: str, port: int, run_id: str, k: int) -> dict[str, bytes]:
+    h = f"Host: {host}:{port}\r\n"
+    body = json.dumps({"kind": "bench", "duration_s": 0.2, "label": f"c{k}"}).encode()
+    return {
+        "GET /api/runs": f"GET /api/runs?limit=50 HTTP/1.1\r\n{h}\r\n".encode(),
+        "GET /api/runs/{id}": f"GET /api/runs/{run_id} HTTP/1.1\r\n{h}\r\n".encode(),
+        "POST /api/runs": (
+            f"POST /api/runs HTTP/1.1\r\n{h}Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n".encode() + body
+        ),
+    }
+
+
+async def _exchange(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, raw: bytes) -> int:
+    """One request/response on a keep-alive connection; returns the status code."""
+    writer.write(raw)
+    head = await reader.readuntil(b"\r\n\r\n")
+    status = int(head[9:12])
+    lower = head.lower()
+    i = lower.find(b"\r\ncontent-length:")
+    if i < 0:
+        raise RuntimeError(f"response without content-length: {head[:200]!r}")
+    j = lower.index(b"\r\n", i + 2)
+    await reader.readexactly(int(lower[i + 17 : j]))
+    return status
+
+
+async def _load_proc_main(host: str, port: int, run_id: str, ks: list[int], start_at: float) -> dict[str, Any]:
+    lat: dict[str, list[float]] = {n: [] for n in NAMES}
     errors = 0
+    conns = [await asyncio.open_connection(host, port) for _ in ks]
+    await asyncio.sleep(max(0.0, start_at - time.time()))
+    cpu0 = _cpu_self_s()
     deadline = time.monotonic() + LOAD_S
-    limits = httpx.Limits(max_connections=N_CLIENTS, max_keepalive_connections=N_CLIENTS)
-    async with httpx.AsyncClient(base_url=base, timeout=30, limits=limits) as http:
 
-        async def client(k: int) -> None:
-            nonlocal errors
-            i = 0
-            while time.monotonic() < deadline:
-                i += 1
-                if i % 10 == 0:
-                    name, coro = "POST /api/runs", http.post("/api/runs", json={"kind": "bench", "duration_s": 0.2, "label": f"c{k}"})
-                elif i % 2:
-                    name, coro = "GET /api/runs", http.get("/api/runs", params={"limit": 50})
-                else:
-                    name, coro = "GET /api/runs/{id}", http.get(f"/api/runs/{run_id}")
-                t = time.perf_counter()
-                r = await coro
-                lat[name].append(time.perf_counter() - t)
-                if r.status_code >= 400:
-                    errors += 1
+    async def client(k: int, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        nonlocal errors
+        reqs = _requests(host, port, run_id, k)
+        i = 0
+        while time.monotonic() < deadline:
+            i += 1
+            name = "POST /api/runs" if i % 10 == 0 else ("GET /api/runs" if i % 2 else "GET /api/runs/{id}")
+            t = time.perf_counter()
+            status = await _exchange(reader, writer, reqs[name])
+            lat[name].append(time.perf_counter() - t)
+            if status >= 400:
+                errors += 1
 
-        await asyncio.gather(*(client(k) for k in range(N_CLIENTS)))
-    lat["errors"] = [float(errors)]
-    return lat
+    await asyncio.gather(*(client(k, r, w) for k, (r, w) in zip(ks, conns, strict=True)))
+    cpu = _cpu_self_s() - cpu0
+    for _, w in conns:
+        w.close()
+    return {"lat": lat, "errors": errors, "cpu_s": cpu}
 
 
+def _load_proc(host: str, port: int, run_id: str, ks: list[int], start_at: float, out: Any) -> None:
+    try:
+        import uvloop
+
+        run: Any = uvloop.run
+    except ImportError:
+        run = asyncio.run
+    out.put(run(_load_proc_main(host, port, run_id, ks, start_at)))
+
+
+# --- CPU accounting from /proc ----------------------------------------------------------
+_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _proc_cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / _TCK
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                if int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(p))
+    return out
+
+
+def _machine_busy_s() -> float:
+    """CPU time all processes have used so far (user+nice+system+irq+softirq+steal) [s]."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return (f[0] + f[1] + f[2] + f[5] + f[6] + f[7]) / _TCK
+
+
+def load(base: str, run_id: str, server_pid: int) -> tuple[dict[str, list[float]], int, dict[str, float]]:
+    """Drive the load from LOAD_PROCS processes; returns latencies, error count and CPU accounting."""
+    host, port = base.removeprefix("http://").rsplit(":", 1)
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    start_at = time.time() + 2.0  # the children's start-up (interpreter, imports, connect) is not measured
+    procs = [
+        ctx.Process(target=_load_proc, args=(host, int(port), run_id, list(range(p, N_CLIENTS, LOAD_PROCS)), start_at, out))
+        for p in range(LOAD_PROCS)
+    ]
+    for p in procs:
+        p.start()
+    workers = _children(server_pid)
+    time.sleep(max(0.0, start_at - time.time()))
+    t0, m0 = time.monotonic(), _machine_busy_s()
+    s0, w0 = _proc_cpu_s(server_pid), sum(_proc_cpu_s(w) for w in workers)
+    results = [out.get(timeout=LOAD_S + 60) for _ in procs]
+    wall, m1 = time.monotonic() - t0, _machine_busy_s()
+    s1, w1 = _proc_cpu_s(server_pid), sum(_proc_cpu_s(w) for w in workers)
+    for p in procs:
+        p.join(timeout=10)
+    lat = {n: [v for r in results for v in r["lat"][n]] for n in NAMES}
+    cpu = {
+        "wall_s": wall,
+        "loadgen_s": sum(r["cpu_s"] for r in results),
+        "server_s": s1 - s0,
+        "workers_s": w1 - w0,
+        "machine_s": m1 - m0,
+    }
+    cpu["other_s"] = max(0.0, cpu["machine_s"] - cpu["loadgen_s"] - cpu["server_s"] - cpu["workers_s"])
+    return lat, sum(r["errors"] for r in results), cpu
+
+
+# --- the stream watchers (in this process) ---------------------------------------------
 async def watch(base: str, run_id: str, t0_wall: float, factor: float) -> dict[str, float]:
     url = base.replace("http://", "ws://") + f"/api/runs/{run_id}/stream?channels=speed_rpm,engine_torque_nm,throttle_deg"
     arrivals: list[float] = []
@@ -93,27 +214,42 @@ async def main() -> int:
     env = {"ENGINEBENCH_JOB_MAX_REALTIME_FACTOR": "20", "ENGINEBENCH_MAX_QUEUED_JOBS": "5000", "ENGINEBENCH_MAX_WORKERS": "2"}
     proc, base = start_server(data, env=env)
     ok = True
+    ncpu = os.cpu_count() or 1
     try:
         async with httpx.AsyncClient(base_url=base, timeout=30) as http:
             jobs = [(await http.post("/api/runs", json={"kind": "bench", "duration_s": 400.0})).json()["id"] for _ in range(2)]
-            await asyncio.sleep(0.5)
-            lat = await load(base, jobs[0])
-            print(f"load: {N_CLIENTS} concurrent clients for {LOAD_S:g} s while 2 jobs simulate (paced 20x)")
-            for name in ("GET /api/runs", "GET /api/runs/{id}", "POST /api/runs"):
-                v = lat[name]
-                p50, p99 = pct(v, 0.5) * 1e3, pct(v, 0.99) * 1e3
-                print(f"  {name:22s} n={len(v):5d}  p50={p50:7.1f} ms  p99={p99:7.1f} ms")
-                if name.startswith("GET") and p99 >= 200:
-                    ok = False
-            print(f"  4xx/5xx responses: {int(lat['errors'][0])}")
+        await asyncio.sleep(0.5)
+        lat, errors, cpu = await asyncio.to_thread(load, base, jobs[0], proc.pid)
+        print(f"load: {N_CLIENTS} concurrent clients ({LOAD_PROCS} processes) for {LOAD_S:g} s while 2 jobs simulate (paced 20x)")
+        for name in NAMES:
+            v = lat[name]
+            p50, p99 = pct(v, 0.5) * 1e3, pct(v, 0.99) * 1e3
+            print(f"  {name:22s} n={len(v):5d}  p50={p50:7.1f} ms  p99={p99:7.1f} ms")
+            if name.startswith("GET") and p99 >= 200:
+                ok = False
+        n_req = sum(len(v) for v in lat.values())
+        print(f"  throughput: {n_req / cpu['wall_s']:.0f} requests/s; 4xx/5xx responses: {errors}")
+        w, c = cpu["wall_s"], ncpu * cpu["wall_s"]
+        print(f"  CPU over the {w:.1f} s window ({ncpu} cores = {c:.1f} CPU-s available):")
+        for label, key in (("load generator", "loadgen_s"), ("server process", "server_s"), ("2 sim workers", "workers_s"),
+                           ("other processes", "other_s")):
+            print(f"    {label:16s} {cpu[key]:5.2f} CPU-s  ({100 * cpu[key] / c:4.1f}% of the machine)")
+        print(f"  load generator CPU per request: {1e6 * cpu['loadgen_s'] / max(1, n_req):.0f} us; "
+              f"server CPU per request: {1e6 * cpu['server_s'] / max(1, n_req):.0f} us")
+
+        async with httpx.AsyncClient(base_url=base, timeout=30) as http:  # fresh: the first one's connections idled out
             for rid in jobs:
                 await http.post(f"/api/runs/{rid}/cancel")
-
             factor = 1.0
             t_post = time.time()
             live = (await http.post("/api/runs", json={"kind": "live", "realtime_factor": factor, "max_duration_s": 60})).json()
-            t0_wall = (t_post + time.time()) / 2
+            # the session's simulated t=0 is (within a thread start) its started_at, which is set after the
+            # simulator is set up; the POST's midpoint would count that set-up as stream latency
+            started = (await http.get(f"/api/runs/{live['id']}")).json()["started_at"]
+            t0_wall = datetime.fromisoformat(started).replace(tzinfo=UTC).timestamp() if started else (t_post + time.time()) / 2
+            cpu0 = time.process_time()
             results = await asyncio.gather(*(watch(base, live["id"], t0_wall, factor) for _ in range(N_WATCHERS)))
+            watch_cpu = time.process_time() - cpu0
             await http.post(f"/api/runs/{live['id']}/estop")
         print(f"stream: 1 live session (realtime x{factor:g}), {N_WATCHERS} watchers for {WATCH_S:g} s")
         fps = [r["fps"] for r in results]
@@ -122,6 +258,7 @@ async def main() -> int:
         print(f"  largest gap between frames: {max(gaps) * 1e3:.0f} ms; dropped frames total: {sum(r['dropped'] for r in results):.0f}")
         print(f"  sample-to-client latency: p50={statistics.mean(r['lat_p50_s'] for r in results) * 1e3:.0f} ms "
               f"p99(max over watchers)={max(r['lat_p99_s'] for r in results) * 1e3:.0f} ms")
+        print(f"  watcher (client) CPU: {watch_cpu:.2f} s")
         if min(fps) < 10 or max(gaps) > 0.5:
             ok = False
         print("floors:", "met" if ok else "NOT met")

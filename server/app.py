@@ -10,6 +10,7 @@ serve`` calls.
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -33,6 +34,9 @@ from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
+#: GIL switch interval of the server process [s] (CPython's default is 5 ms).
+GIL_SWITCH_INTERVAL_S = 0.001
+
 
 class BodyLimit:
     """ASGI middleware: refuse request bodies over ``max_bytes`` with 413 (declared or streamed)."""
@@ -45,7 +49,11 @@ class BodyLimit:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        too_big = error_response(413, "payload_too_large", f"the request body exceeds {self.max_bytes} bytes", None)
+        def too_big(scope: Scope, receive: Receive, send: Send) -> Any:  # built only when sent
+            return error_response(413, "payload_too_large", f"the request body exceeds {self.max_bytes} bytes", None)(
+                scope, receive, send
+            )
+
         for name, value in scope.get("headers", ()):
             if name == b"content-length":
                 try:
@@ -112,6 +120,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        # Threads that release the GIL around I/O (a POST's SQLite write, the job dispatcher) wait up
+        # to one switch interval to get it back from the busy event loop; 1 ms instead of 5 ms.
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
         n = await run_in_threadpool(db.mark_interrupted)
         if n:
             log.warning("marked %d run(s) left active by a previous server as interrupted", n)

@@ -58,6 +58,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         doc_out = dict(outcome.summary)
         doc_out.update(status=outcome.status, reason=outcome.reason, events=outcome.events, elapsed_s=elapsed)
         print(json.dumps(doc_out, indent=2, default=float))
+    elif config.kind == "paper" and outcome.status == "succeeded":
+        from engine_core.studies import paper_table_text
+
+        print(paper_table_text(outcome.summary))
     else:
         print(_summary_text(outcome, elapsed))
     return 0 if outcome.status in ("succeeded", "tripped") else 1

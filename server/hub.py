@@ -247,8 +247,15 @@ class StreamHub:
             sub.put("frame", bodies[key])
 
     async def _ticker(self) -> None:
+        # on an absolute schedule: sleep(period) after the flush work would drift below the frame rate
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
         while True:
-            await asyncio.sleep(self.frame_period_s)
+            next_t += self.frame_period_s
+            now = loop.time()
+            if next_t < now - self.frame_period_s:  # after a stall, skip missed ticks rather than burst
+                next_t = now
+            await asyncio.sleep(max(0.0, next_t - now))
             for stream in list(self._streams.values()):
                 self._flush(stream)
 

@@ -3,27 +3,38 @@
 Routes parse the request and call one method here; the service validates against the
 domain (engine_core config parsing, run state), reads on its own sessions, writes through
 the database's single writer path and raises :mod:`server.errors` exceptions.
+
+The two hottest reads, the run list and one run, select only the columns their response
+needs (the list never touches the config/summary/events JSON) through the database's
+:class:`~server.db.FastReader` when there is one, keep what they fetched in a small cache
+that any committed write invalidates, and have ``*_json`` variants for the async routes:
+those run the query on the event loop (sub-millisecond) and move to a worker thread only if
+it overruns a deadline, and return the response already serialised by pydantic.
 """
 
 from __future__ import annotations
 
+import builtins
 import io
 import json
+import threading
 import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, or_
+from sqlalchemy import func, insert, or_
 from sqlmodel import col, select
+from starlette.concurrency import run_in_threadpool
 
 from engine_core import __version__
 from engine_core.config import LiveConfig, parse_run_config
 from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
 from engine_core.runs import rows_to_channels
 from server import schemas as S
-from server.db import ACTIVE_STATUSES, Database, ModelRow, RunRow
+from server.db import ACTIVE_STATUSES, Database, FastReader, ModelRow, ReadTooSlow, RunRow, utcnow
 from server.decimate import minmax_decimate, window
 from server.errors import Conflict, NotFound, Unprocessable
 from server.hub import StreamHub
@@ -43,13 +54,58 @@ _SORTS: dict[str, Any] = {
 }
 
 
-def _summary(row: RunRow, progress: tuple[float, str] | None = None) -> S.RunSummary:
-    return S.RunSummary(
-        id=row.id, kind=row.kind, status=row.status, label=row.label, seed=row.seed, created_at=row.created_at,
-        started_at=row.started_at, finished_at=row.finished_at, wall_duration_s=row.wall_duration_s,
-        sim_duration_s=row.sim_duration_s, progress=progress[0] if progress else row.progress, reason=row.reason,
-        n_samples=row.n_samples, rerun_of=row.rerun_of,
-    )
+_INSERT_RUN = insert(RunRow)
+
+#: Columns of a list item (:class:`~server.schemas.RunSummary`), in this order.
+_SUMMARY_COLS = (
+    "id", "kind", "status", "label", "seed", "created_at", "started_at", "finished_at", "wall_duration_s",
+    "sim_duration_s", "progress", "reason", "n_samples", "rerun_of",
+)
+_DATETIME_COLS = frozenset({"created_at", "started_at", "finished_at"})
+#: Further columns of one run in full (:class:`~server.schemas.RunPublic`); the last three are JSON.
+_DETAIL_COLS = ("notes", "code_version", "progress_message", "signals_file", "config", "summary", "events")
+_JSON_COLS = frozenset({"config", "summary", "events"})
+_SQL_SORTS = {
+    "created_at": "created_at ASC",
+    "-created_at": "created_at DESC",
+    "duration": "sim_duration_s ASC",
+    "-duration": "sim_duration_s DESC",
+    "wall_duration": "wall_duration_s ASC",
+    "-wall_duration": "wall_duration_s DESC",
+}
+#: A read run inline on the event loop is interrupted after this long and redone in a thread [s].
+INLINE_READ_DEADLINE_S = 0.02
+_CACHE_ENTRIES = 256
+_CHANNEL_INFOS = [S.ChannelInfo(name=n, unit=u) for n, u in CHANNELS]
+
+
+@dataclass
+class _Fetched:
+    """What one cached read fetched, plus its last serialised response and the overlay it had."""
+
+    value: Any
+    json: tuple[Any, bytes] | None = None
+
+
+@dataclass(frozen=True)
+class ListQuery:
+    """The filters, order and page of ``GET /api/runs`` (hashable: a cache key)."""
+
+    kind: str | None = None
+    status: str | None = None
+    created_after: datetime | None = None
+    created_before: datetime | None = None
+    q: str | None = None
+    limit: int = 50
+    offset: int = 0
+    sort: str = "-created_at"
+
+
+def _summary(fields: dict[str, Any], progress: tuple[float, str] | None = None) -> S.RunSummary:
+    values = {c: fields[c] for c in _SUMMARY_COLS}
+    if progress:
+        values["progress"] = progress[0]
+    return S.RunSummary(**values)
 
 
 def _model_summary(m: ModelRow) -> S.ModelSummary:
@@ -66,6 +122,9 @@ class RunService:
         self.jobs = jobs
         self.live = live
         self.store = SignalStore(settings.signals_dir)
+        self._cache: dict[tuple[Any, ...], _Fetched] = {}
+        self._cache_gen = -1
+        self._cache_lock = threading.Lock()
 
     # --- create -------------------------------------------------------------------------
     def create(self, doc: Any, *, rerun_of: str | None = None) -> S.RunCreated:
@@ -75,11 +134,14 @@ class RunService:
         is_live = isinstance(config, LiveConfig)
         (self.live if is_live else self.jobs).check_capacity()
         run_id = uuid.uuid4().hex
-        row = RunRow(
-            id=run_id, kind=config.kind, status="queued", label=config.label, config=canonical, seed=config.seed,
-            code_version=code_version(), rerun_of=rerun_of,
-        )
-        self.db.write(lambda s: s.add(row))
+        # one Core INSERT with every column (the ORM unit of work and sqlmodel's __init__ cost ~4x more)
+        values = {
+            "id": run_id, "kind": config.kind, "status": "queued", "label": config.label, "notes": "", "config": canonical,
+            "seed": config.seed, "code_version": code_version(), "rerun_of": rerun_of, "created_at": utcnow(),
+            "started_at": None, "finished_at": None, "wall_duration_s": None, "progress": 0.0, "progress_message": "",
+            "reason": "", "summary": {}, "events": [], "signals_file": None, "n_samples": 0, "sim_duration_s": 0.0,
+        }
+        self.db.write(lambda s: s.execute(_INSERT_RUN, values))
         self.hub.open(run_id)
         try:
             if is_live:
@@ -91,7 +153,7 @@ class RunService:
             self._fail_unstarted(run_id, str(exc))
             raise
         return S.RunCreated(
-            id=run_id, kind=config.kind, status=row.status, url=f"/api/runs/{run_id}", stream_url=f"/api/runs/{run_id}/stream"
+            id=run_id, kind=config.kind, status="queued", url=f"/api/runs/{run_id}", stream_url=f"/api/runs/{run_id}/stream"
         )
 
     def _fail_unstarted(self, run_id: str, reason: str) -> None:
@@ -117,6 +179,104 @@ class RunService:
             raise NotFound(f"no run with id {run_id!r}", field="id")
         return row
 
+    def _cached(self, key: tuple[Any, ...], fetch: Any, *args: Any) -> _Fetched:
+        """``fetch(*args)``, remembered until the next committed write."""
+        gen = self.db.generation  # read before fetching: what is fetched is at least this new
+        with self._cache_lock:
+            if self._cache_gen != gen:
+                self._cache.clear()
+                self._cache_gen = gen
+            hit: _Fetched | None = self._cache.get(key)
+        if hit is not None:
+            return hit
+        value = _Fetched(fetch(*args))
+        with self._cache_lock:
+            if self._cache_gen == gen:
+                if len(self._cache) >= _CACHE_ENTRIES:
+                    self._cache.clear()
+                self._cache[key] = value
+        return value
+
+    async def _read_inline(self, key: tuple[Any, ...], fetch: Any, *args: Any) -> _Fetched:
+        """A cached read on the event loop (fast reader), or in a worker thread when it is slow or absent."""
+        fast = self.db.fast
+        if fast is not None:
+            try:
+                return self._cached(key, fetch, fast, INLINE_READ_DEADLINE_S, *args)
+            except ReadTooSlow:
+                pass
+        return await run_in_threadpool(self._cached, key, fetch, fast, None, *args)
+
+    # list ---------------------------------------------------------------------------------
+    def _fetch_list(self, fast: FastReader | None, deadline_s: float | None, query: ListQuery) -> tuple[list[dict[str, Any]], int]:
+        if fast is None:
+            return self._fetch_list_orm(query)
+        conds: list[str] = []
+        params: list[Any] = []
+        if query.kind:
+            conds.append("kind = ?")
+            params.append(query.kind)
+        if query.status:
+            conds.append("status = ?")
+            params.append(query.status)
+        if query.created_after:
+            conds.append("created_at >= ?")
+            params.append(fast.bind_datetime(query.created_after))
+        if query.created_before:
+            conds.append("created_at <= ?")
+            params.append(fast.bind_datetime(query.created_before))
+        if query.q:
+            pattern = _like_pattern(query.q)
+            conds.append("(lower(label) LIKE lower(?) ESCAPE '\\' OR lower(notes) LIKE lower(?) ESCAPE '\\')")
+            params += [pattern, pattern]
+        where = (" WHERE " + " AND ".join(conds)) if conds else ""
+        cols = ", ".join(_SUMMARY_COLS)
+        total_rows, rows = fast.queries(
+            [
+                (f"SELECT count(*) FROM runs{where}", params),
+                (
+                    f"SELECT {cols} FROM runs{where} ORDER BY {_SQL_SORTS[query.sort]}, id LIMIT ? OFFSET ?",
+                    [*params, query.limit, query.offset],
+                ),
+            ],
+            deadline_s=deadline_s,
+        )
+        parse = fast.parse_datetime
+        items = [
+            {c: (parse(v) if c in _DATETIME_COLS else v) for c, v in zip(_SUMMARY_COLS, r, strict=True)} for r in rows
+        ]
+        return items, int(total_rows[0][0])
+
+    def _fetch_list_orm(self, query: ListQuery) -> tuple[list[dict[str, Any]], int]:
+        conds: list[Any] = []
+        if query.kind:
+            conds.append(RunRow.kind == query.kind)
+        if query.status:
+            conds.append(RunRow.status == query.status)
+        if query.created_after:
+            conds.append(col(RunRow.created_at) >= query.created_after)
+        if query.created_before:
+            conds.append(col(RunRow.created_at) <= query.created_before)
+        if query.q:
+            pattern = _like_pattern(query.q)
+            conds.append(or_(col(RunRow.label).ilike(pattern, escape="\\"), col(RunRow.notes).ilike(pattern, escape="\\")))
+        columns = [getattr(RunRow, c) for c in _SUMMARY_COLS]
+        with self.db.read() as session:
+            total = session.exec(select(func.count()).select_from(RunRow).where(*conds)).one()
+            stmt = select(*columns).where(*conds).order_by(_SORTS[query.sort], col(RunRow.id)).offset(query.offset).limit(query.limit)
+            rows = session.exec(stmt).all()
+        return [dict(zip(_SUMMARY_COLS, r, strict=True)) for r in rows], int(total)
+
+    def _list_overlay(self, fetched: _Fetched) -> tuple[Any, ...]:
+        """The in-memory progress of the page's runs (the one part of an item not from the database)."""
+        progress = self.jobs.progress
+        return tuple(progress(r["id"]) for r in fetched.value[0])
+
+    def _list_model(self, query: ListQuery, fetched: _Fetched, overlay: tuple[Any, ...]) -> S.RunList:
+        items, total = fetched.value
+        items = [r if p is None else {**r, "progress": p[0]} for r, p in zip(items, overlay, strict=True)]
+        return S.RunList.model_validate({"items": items, "total": total, "limit": query.limit, "offset": query.offset})
+
     def list(
         self,
         *,
@@ -130,52 +290,102 @@ class RunService:
         sort: str,
     ) -> S.RunList:
         """Shared history, filtered, sorted and paginated."""
-        conds: list[Any] = []
-        if kind:
-            conds.append(RunRow.kind == kind)
-        if status:
-            conds.append(RunRow.status == status)
-        if created_after:
-            conds.append(col(RunRow.created_at) >= created_after)
-        if created_before:
-            conds.append(col(RunRow.created_at) <= created_before)
-        if q:
-            pattern = "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-            conds.append(or_(col(RunRow.label).ilike(pattern, escape="\\"), col(RunRow.notes).ilike(pattern, escape="\\")))
-        with self.db.read() as session:
-            total = session.exec(select(func.count()).select_from(RunRow).where(*conds)).one()
-            stmt = select(RunRow).where(*conds).order_by(_SORTS[sort], col(RunRow.id)).offset(offset).limit(limit)
-            rows = session.exec(stmt).all()
-        items = [_summary(r, self.jobs.progress(r.id)) for r in rows]
-        return S.RunList(items=items, total=int(total), limit=limit, offset=offset)
+        query = ListQuery(kind, status, created_after, created_before, q, limit, offset, sort)
+        fetched = self._cached(("list", query), self._fetch_list, self.db.fast, None, query)
+        return self._list_model(query, fetched, self._list_overlay(fetched))
 
-    def get(self, run_id: str) -> S.RunPublic:
-        """One run in full."""
-        row = self._row(run_id)
+    async def list_json(self, query: ListQuery) -> bytes:
+        """:meth:`list` for the async route, serialised (see the module docstring)."""
+        fetched = await self._read_inline(("list", query), self._fetch_list, query)
+        overlay = self._list_overlay(fetched)
+        done = fetched.json
+        if done is not None and done[0] == overlay:
+            return done[1]
+        model = self._list_model(query, fetched, overlay)
+        body = model.__pydantic_serializer__.to_json(model)
+        fetched.json = (overlay, body)
+        return body
+
+    # one run ------------------------------------------------------------------------------
+    def _fetch_run(
+        self, fast: FastReader | None, deadline_s: float | None, run_id: str
+    ) -> tuple[dict[str, Any] | None, builtins.list[S.ModelSummary]]:
+        if fast is None:
+            return self._fetch_run_orm(run_id)
+        cols = _SUMMARY_COLS + _DETAIL_COLS
+        rows, model_rows = fast.queries(
+            [
+                (f"SELECT {', '.join(cols)} FROM runs WHERE id = ?", [run_id]),
+                ("SELECT id, run_id, name, created_at FROM models WHERE run_id = ? ORDER BY id", [run_id]),
+            ],
+            deadline_s=deadline_s,
+        )
+        if not rows:
+            return None, []
+        parse = fast.parse_datetime
+        fields: dict[str, Any] = {}
+        for c, v in zip(cols, rows[0], strict=True):
+            if c in _DATETIME_COLS:
+                v = parse(v)
+            elif c in _JSON_COLS:
+                v = json.loads(v) if v is not None else None
+            fields[c] = v
+        models = [S.ModelSummary(id=m[0], run_id=m[1], name=m[2], created_at=parse(m[3])) for m in model_rows]
+        return fields, models
+
+    def _fetch_run_orm(self, run_id: str) -> tuple[dict[str, Any] | None, builtins.list[S.ModelSummary]]:
         with self.db.read() as session:
+            row = session.get(RunRow, run_id)
+            if row is None:
+                return None, []
             models = session.exec(select(ModelRow).where(ModelRow.run_id == run_id).order_by(col(ModelRow.id))).all()
+        return {c: getattr(row, c) for c in _SUMMARY_COLS + _DETAIL_COLS}, [_model_summary(m) for m in models]
+
+    def _run_model(self, run_id: str, fetched: _Fetched) -> S.RunPublic:
+        fields, models = fetched.value
+        if fields is None:
+            raise NotFound(f"no run with id {run_id!r}", field="id")
         progress = self.jobs.progress(run_id)
-        base = _summary(row, progress).model_dump()
+        base = _summary(fields, progress).model_dump()
         live = None
         live_run = self.live.get(run_id)
-        events = row.events
+        events = fields["events"]
         if live_run is not None:
             live = S.LiveInfo(lease_held=self.live.lease_held(run_id), demand=self.live.demand(run_id))
             with live_run.lock:
                 events = [dict(e) for e in live_run.session.events]
-        has_signals = row.signals_file is not None or row.status in ACTIVE_STATUSES
+        has_signals = fields["signals_file"] is not None or fields["status"] in ACTIVE_STATUSES
         return S.RunPublic(
             **base,
-            notes=row.notes,
-            config=row.config,
-            code_version=row.code_version,
-            progress_message=progress[1] if progress else row.progress_message,
-            summary=row.summary,
+            notes=fields["notes"],
+            config=fields["config"],
+            code_version=fields["code_version"],
+            progress_message=progress[1] if progress else fields["progress_message"],
+            summary=fields["summary"],
             events=events,
-            models=[_model_summary(m) for m in models],
-            channels=[S.ChannelInfo(name=n, unit=u) for n, u in CHANNELS] if has_signals else [],
+            models=models,
+            channels=_CHANNEL_INFOS if has_signals else [],
             live=live,
         )
+
+    def get(self, run_id: str) -> S.RunPublic:
+        """One run in full."""
+        return self._run_model(run_id, self._cached(("run", run_id), self._fetch_run, self.db.fast, None, run_id))
+
+    async def get_json(self, run_id: str) -> bytes:
+        """:meth:`get` for the async route, serialised (see the module docstring)."""
+        fetched = await self._read_inline(("run", run_id), self._fetch_run, run_id)
+        # a live session's state (lease, demand, events) changes without database writes: never reuse it
+        reusable = self.live.get(run_id) is None
+        overlay = (self.jobs.progress(run_id),)
+        done = fetched.json
+        if reusable and done is not None and done[0] == overlay:
+            return done[1]
+        model = self._run_model(run_id, fetched)
+        body = model.__pydantic_serializer__.to_json(model)
+        if reusable:
+            fetched.json = (overlay, body)
+        return body
 
     def annotate(self, run_id: str, update: S.RunUpdate) -> S.RunPublic:
         """Set label and/or notes."""
@@ -355,6 +565,10 @@ class RunService:
         if m is None:
             raise NotFound(f"no model with id {model_id!r}", field="id")
         return S.ModelPublic(id=m.id, run_id=m.run_id, name=m.name, created_at=m.created_at, data=m.data)
+
+
+def _like_pattern(q: str) -> str:
+    return "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
 
 
 def _parse_channels(channels: str | None) -> list[str]:

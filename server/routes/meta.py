@@ -21,7 +21,7 @@ Service = Annotated[RunService, Depends(get_service)]
 
 
 @router.get("/health")
-def health(service: Service) -> S.Health:
+async def health(service: Service) -> S.Health:
     return S.Health(
         status="ok", workers_ready=service.jobs.ready.is_set(), active_jobs=service.jobs.active_count(),
         live_sessions=service.live.count(),
@@ -29,7 +29,7 @@ def health(service: Service) -> S.Health:
 
 
 @router.get("/meta")
-def meta(service: Service) -> S.Meta:
+async def meta(service: Service) -> S.Meta:
     s = service.settings
     return S.Meta(
         version=engine_core.__version__,

@@ -13,7 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from server import schemas as S
 from server.errors import Unprocessable
 from server.routes import get_service
-from server.services import RunService
+from server.services import ListQuery, RunService
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 Service = Annotated[RunService, Depends(get_service)]
@@ -38,8 +38,12 @@ async def create_run(request: Request, service: Service) -> S.RunCreated:
     return await run_in_threadpool(service.create, doc)
 
 
-@router.get("")
-def list_runs(
+class _JSON(Response):
+    media_type = "application/json"
+
+
+@router.get("", response_model=S.RunList)
+async def list_runs(
     service: Service,
     kind: Annotated[str | None, Query(max_length=32)] = None,
     status: S.RunStatusName | None = None,
@@ -49,17 +53,15 @@ def list_runs(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
     sort: S.SortKey = "-created_at",
-) -> S.RunList:
+) -> Response:
     """Shared run history."""
-    return service.list(
-        kind=kind, status=status, created_after=created_after, created_before=created_before, q=q,
-        limit=limit, offset=offset, sort=sort,
-    )
+    query = ListQuery(kind, status, created_after, created_before, q, limit, offset, sort)
+    return _JSON(await service.list_json(query))
 
 
-@router.get("/{run_id}", responses={404: {}})
-def get_run(run_id: str, service: Service) -> S.RunPublic:
-    return service.get(run_id)
+@router.get("/{run_id}", response_model=S.RunPublic, responses={404: {}})
+async def get_run(run_id: str, service: Service) -> Response:
+    return _JSON(await service.get_json(run_id))
 
 
 @router.patch("/{run_id}", responses={404: {}})
