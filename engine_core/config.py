@@ -332,7 +332,10 @@ class DobConfig(Strict):
 
     q_cutoff_hz: Annotated[float, Field(gt=0.0, le=100.0, description="Q filter cutoff [Hz]")] = 5.0
     q_order: Annotated[int, Field(ge=1, le=8)] | None = None
-    model: Literal["single", "scheduled"] = "single"
+    # "scheduled" (one G_idsm per scheduling point, blended like the gains) measured better
+    # than the paper's single 5 deg model: combined-loop Ms <= 2.32 at 3/5/10 deg against
+    # 7.8 at 10 deg, and 9.5 / 3.8 rpm against 9.6 / 5.1 rpm on the paper's ramps.
+    model: Literal["single", "scheduled"] = "scheduled"
 
 
 ControllerKind = Literal["fixed_pid", "gain_scheduled", "gain_scheduled_dob", "gain_scheduled_dob_measured"]
@@ -353,6 +356,10 @@ class CruiseDesignConfig(Strict):
     dob: DobConfig = Field(default_factory=DobConfig)
     max_throttle_deg: Annotated[float, Field(gt=1.0, le=74.0)] = 30.0
     throttle_rate_deg_per_s: Annotated[float, Field(gt=0.0, le=10_000.0)] = 200.0
+    # First-order low-pass on the encoder speed the controllers see [Hz]: keeps 0.5 rpm of
+    # encoder noise, amplified by the observer's G_sys^-1 G_idsm^-1, from saturating the
+    # throttle rate limit (which rectifies noise into a slow speed wander).
+    speed_filter_hz: Annotated[float, Field(gt=0.0, le=500.0)] = 40.0
     plant: PlantConfig = Field(default_factory=PlantConfig)
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
 

@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from engine_core.config import AnyRunConfig, BenchConfig, IdentificationConfig
+from engine_core.config import AnyRunConfig, BenchConfig, CruiseConfig, IdentificationConfig, PaperConfig, ValidationConfig
 from engine_core.errors import ConfigError
 from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
 from engine_core.simulation import SimulationResult, simulate_bench
@@ -82,6 +82,8 @@ def execute(
     """
     if isinstance(config, IdentificationConfig):
         return _execute_identification(config, on_progress=on_progress, should_cancel=should_cancel)
+    if isinstance(config, ValidationConfig | CruiseConfig | PaperConfig):
+        return _execute_study(config, on_progress=on_progress)
     if not isinstance(config, BenchConfig):
         raise ConfigError("kind", f"{config.kind!r} runs are interactive; use engine_core.live.LiveSession")
 
@@ -116,3 +118,17 @@ def _execute_identification(
         summary=res["summary"],
         models=res["models"],
     )
+
+
+def _execute_study(config: ValidationConfig | CruiseConfig | PaperConfig, *, on_progress: ProgressCallback | None) -> RunOutcome:
+    from engine_core import studies
+    from engine_core.errors import EngineCoreError
+
+    study = {"validation": studies.validation_study, "cruise": studies.cruise_study, "paper": studies.paper_study}[config.kind]
+    try:
+        summary, channels, units, models = study(config, on_progress)  # type: ignore[operator]
+    except EngineCoreError as exc:
+        return RunOutcome(status="failed", reason=str(exc), channels={}, units={})
+    if on_progress is not None:
+        on_progress(1.0, "done")
+    return RunOutcome(status="succeeded", reason="", channels=channels, units=units, summary=summary, models=models)

@@ -45,9 +45,10 @@ class SimulationResult:
 
 
 class ThrottleController(Protocol):
-    """An external throttle controller: called once per control period with the last sample."""
+    """An external throttle controller: called once per control period with the previous
+    sample's channel vector (NaN before the first sample); returns the throttle [deg]."""
 
-    def __call__(self, time_s: float, sample: np.ndarray) -> float: ...
+    def __call__(self, time_s: float, previous: np.ndarray, /) -> float: ...
 
 
 def throttle_signal(spec: ThrottleSignal, time_s: np.ndarray) -> np.ndarray:
@@ -228,13 +229,15 @@ def simulate_bench(
             done = block.shape[1]
         else:
             done, code = 0, L.CODE_OK
+            speed_noise, flange_noise = bench.draw_noise(end - k)
             while k + done < end and code == L.CODE_OK:
                 j = k + done
                 previous = out[:, j - 1] if j > 0 else np.full(L.N_CHANNELS, np.nan)
                 throttle[j] = controller(float(inputs.time_s[j]), previous)
-                step, code = bench.advance(throttle[j:j + 1], inputs.mode[j:j + 1], inputs.setpoint_rpm[j:j + 1],
-                                           inputs.load_torque_nm[j:j + 1], out, j)
-                done += step.shape[1]
+                step, code = bench.step_arrays(throttle[j:j + 1], inputs.mode[j:j + 1], inputs.setpoint_rpm[j:j + 1],
+                                               inputs.load_torque_nm[j:j + 1], speed_noise[done:done + 1],
+                                               flange_noise[done:done + 1], out, j)
+                done += step
         k += done
         if on_chunk is not None and done:
             on_chunk(out[:, k - done:k], k / n)

@@ -188,6 +188,7 @@ def run_identification(
     models: list[dict[str, Any]] = []
     held_out = {k: _model_io(records[k], config, u0, y0) for k in config.validation}
     first_val = held_out[config.validation[0]] if config.validation else (None, None)
+    record_delay: int | None = None  # the dead time belongs to the plant: estimate it once per record
     for j, method in enumerate(config.methods):
         if should_cancel is not None and should_cancel():
             return {"cancelled": True, "channels": est.channels, "summary": summary, "models": models}
@@ -195,8 +196,12 @@ def run_identification(
         options: dict[str, Any] = dict(BENCH_OPTIONS.get(method, {}))
         if method == "ss":
             options["order"] = config.ss_order
+        if options.get("nk") == "auto" and record_delay is not None:
+            options["nk"] = record_delay
         model = identify(method, u=u, y=y, dt_s=1e-3, u_val=first_val[0], y_val=first_val[1],
                          decimate_to_hz=config.decimate_to_hz, **options).with_offsets(u0, y0)
+        if record_delay is None and model.report.input_delay is not None:
+            record_delay = int(model.report.input_delay)
         entry: dict[str, Any] = {
             "fit_percent_estimation": model.report.fit_percent,
             "elapsed_s": model.report.elapsed_s,

@@ -316,23 +316,8 @@ class Bench:
         n = throttle_cmd_deg.shape[0]
         if out is None:
             out, offset = np.empty((L.N_CHANNELS, n)), 0
-        noise = self.sensors.speed_noise_rpm
-        speed_noise = np.zeros(n)
-        if noise > 0:
-            speed_noise = noise * np.asarray(self._speed_rng.standard_normal(n))
-        fnoise = self.sensors.flange_noise_nm
-        flange_noise = np.zeros(n)
-        if fnoise > 0:
-            flange_noise = fnoise * np.asarray(self._flange_rng.standard_normal(n))
-        t = self.tables
-        n_done, code = run_kernel(
-            self.state,
-            self.buffer,
-            t.constants,
-            t.psi,
-            t.c_ev,
-            t.boost_pa,
-            t.friction_base_pa,
+        speed_noise, flange_noise = self.draw_noise(n)
+        n_done, code = self.step_arrays(
             np.ascontiguousarray(throttle_cmd_deg, dtype=np.float64),
             np.ascontiguousarray(mode, dtype=np.int64),
             np.ascontiguousarray(setpoint_rpm, dtype=np.float64),
@@ -342,4 +327,34 @@ class Bench:
             out,
             offset,
         )
-        return out[:, offset : offset + n_done], int(code)
+        return out[:, offset : offset + n_done], code
+
+    def draw_noise(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``n`` samples of encoder and flange noise (streams are chunk-invariant)."""
+        speed_noise = np.zeros(n)
+        if self.sensors.speed_noise_rpm > 0:
+            speed_noise = self.sensors.speed_noise_rpm * np.asarray(self._speed_rng.standard_normal(n))
+        flange_noise = np.zeros(n)
+        if self.sensors.flange_noise_nm > 0:
+            flange_noise = self.sensors.flange_noise_nm * np.asarray(self._flange_rng.standard_normal(n))
+        return speed_noise, flange_noise
+
+    def step_arrays(
+        self,
+        throttle_cmd_deg: np.ndarray,
+        mode: np.ndarray,
+        setpoint_rpm: np.ndarray,
+        load_torque_nm: np.ndarray,
+        speed_noise_rpm: np.ndarray,
+        flange_noise_nm: np.ndarray,
+        out: np.ndarray,
+        offset: int,
+    ) -> tuple[int, int]:
+        """The raw kernel call on contiguous arrays (no checks, no allocation): the hot path
+        of per-period external control.  Returns samples written and the ``CODE_*`` status."""
+        t = self.tables
+        n_done, code = run_kernel(
+            self.state, self.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa,
+            throttle_cmd_deg, mode, setpoint_rpm, load_torque_nm, speed_noise_rpm, flange_noise_nm, out, offset,
+        )
+        return int(n_done), int(code)

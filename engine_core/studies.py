@@ -1,0 +1,178 @@
+"""The paper's studies end to end, one function per study (paper §4-7).
+
+Each returns ``(summary, channels, units, models)``; :func:`engine_core.runs.execute`
+wraps them as run outcomes for the CLI and the server.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from engine_core.config import PAPER_RAMP_DOWN, PAPER_RAMP_UP, CruiseConfig, IdentificationConfig, PaperConfig, ValidationConfig
+from engine_core.control.cruise import CruiseDesign, design_cruise, simulate_cruise
+from engine_core.control.validation import validate_models
+from engine_core.identification.base import IdentifiedModel, model_from_dict
+from engine_core.identification.experiment import run_identification
+
+Progress = Callable[[float, str], None] | None
+StudyResult = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str], list[dict[str, Any]]]
+
+#: The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5-9).
+PAPER_FIGURES: dict[str, Any] = {
+    "identification": {"ss": {"fit_percent": 91.57}, "narx": {"fit_percent": 98.42}, "hw": {"fit_percent": 94.65}},
+    "validation": {
+        "full_range": {"ss": {"rmse_nm": 0.0144}, "narx": {"rmse_nm": 0.5695}, "hw": {"rmse_nm": 0.0389}},
+        "60_74_nm": {"ss": {"rmse_nm": 0.5241}, "hw": {"rmse_nm": 0.4313}},
+        "63_64_nm": {"ss": {"rmse_nm": 0.0126}, "hw": {"rmse_nm": 0.0405}},
+    },
+    "cruise": {
+        "ramp_up": {"gain_scheduled": {"max_deviation_rpm": 50.0, "rmse_rpm": 26.29},
+                    "gain_scheduled_dob": {"max_deviation_rpm": 28.0, "rmse_rpm": 9.36}},
+        "ramp_down": {"gain_scheduled": {"max_deviation_rpm": 62.0, "rmse_rpm": 27.72},
+                      "gain_scheduled_dob": {"max_deviation_rpm": 37.0, "rmse_rpm": 12.7}},
+    },
+}
+
+
+def _tick(progress: Progress, f: float, msg: str) -> None:
+    if progress is not None:
+        progress(f, msg)
+
+
+def identify_models(cfg: ValidationConfig | PaperConfig, methods: list[str], throttle_deg: float) -> tuple[dict[str, IdentifiedModel], dict[str, Any], list[dict[str, Any]]]:
+    """Identify ``methods`` at the operating point with the default experiment."""
+    idc = IdentificationConfig(kind="identification", speed_rpm=2000.0 if isinstance(cfg, PaperConfig) else cfg.speed_rpm,
+                               throttle_deg=throttle_deg, methods=methods, plant=cfg.plant, noise=cfg.noise, seed=cfg.seed)  # type: ignore[arg-type]
+    res = run_identification(idc)
+    return {m["method"]: model_from_dict(m["model"]) for m in res["models"]}, res["summary"], res["models"]
+
+
+def _overlay_channels(overlays: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Concatenate each sequence's overlay signals, with a ``sequence_index`` channel."""
+    names = sorted({k for ov in overlays.values() for k in ov})
+    out: dict[str, list[np.ndarray]] = {k: [] for k in [*names, "sequence_index"]}
+    t_offset = 0.0
+    for j, ov in enumerate(overlays.values()):
+        n = len(ov["time_s"])
+        for k in names:
+            v = ov.get(k, np.full(n, np.nan))
+            out[k].append(v + t_offset if k == "time_s" else v)
+        out["sequence_index"].append(np.full(n, float(j)))
+        t_offset += float(ov["time_s"][-1]) + 1.0
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def validation_study(cfg: ValidationConfig, progress: Progress = None) -> StudyResult:
+    """Identify SS / NARX / HW at the operating point, then validate each in the torque loop."""
+    _tick(progress, 0.05, "identifying models")
+    models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg)
+    _tick(progress, 0.5, "running the torque loops")
+    val = validate_models(cfg, models, cfg.throttle_deg)
+    summary = {"rmse": val["rmse"], "pi": val["pi"], "sequences": val["sequences"], "pre_roll_s": val["pre_roll_s"],
+               "identification": ident["methods"]}
+    channels = _overlay_channels(val["overlays"])
+    units = {k: "Nm" for k in channels} | {"time_s": "s", "sequence_index": "-"}
+    return summary, channels, units, model_docs
+
+
+def _design_doc(design: CruiseDesign) -> dict[str, Any]:
+    return design.summary()
+
+
+def _cruise_runs(design: CruiseDesign, controllers: list[str], loads: dict[str, Any], duration_s: float, seed: int, band_rpm: float,
+                 progress: Progress, f0: float, f1: float) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    metrics: dict[str, Any] = {}
+    channels: dict[str, np.ndarray] = {}
+    n_total = len(controllers) * len(loads)
+    k = 0
+    for load_name, load in loads.items():
+        metrics[load_name] = {}
+        for kind in controllers:
+            _tick(progress, f0 + (f1 - f0) * k / n_total, f"cruise {load_name}: {kind}")
+            res, m = simulate_cruise(design, kind, load, duration_s=duration_s, seed=seed, band_rpm=band_rpm)
+            metrics[load_name][kind] = m
+            prefix = f"{load_name}__{kind}__" if len(loads) > 1 else f"{kind}__"
+            channels.setdefault("time_s", res.channels["time_s"])
+            n = len(channels["time_s"])
+            for ch in ("speed_rpm", "throttle_command_deg", "load_torque_nm"):
+                v = np.full(n, np.nan)
+                v[: len(res.channels[ch])] = res.channels[ch][:n]
+                channels[prefix + ch] = v
+            k += 1
+    return metrics, channels
+
+
+def _units_of(channels: dict[str, np.ndarray]) -> dict[str, str]:
+    def unit(name: str) -> str:
+        for suffix, u in (("_rpm", "rpm"), ("_deg", "deg"), ("_nm", "Nm"), ("time_s", "s")):
+            if name.endswith(suffix):
+                return u
+        return "-"
+
+    return {k: unit(k) for k in channels}
+
+
+def cruise_study(cfg: CruiseConfig, progress: Progress = None) -> StudyResult:
+    """Design the scheduled controllers and run each requested controller against the load."""
+    _tick(progress, 0.02, "identifying the scheduling points and tuning")
+    design = design_cruise(cfg, seed=cfg.seed)
+    metrics, channels = _cruise_runs(design, list(cfg.controllers), {"run": cfg.load}, cfg.duration_s, cfg.seed, cfg.band_rpm, progress, 0.4, 1.0)
+    summary = {"design": _design_doc(design), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm}
+    models = [{"name": f"ss @ {p.throttle_deg:g} deg (cruise design)", "method": "ss", "model": p.ss_model.to_dict()} for p in design.points]
+    return summary, channels, _units_of(channels), models
+
+
+def paper_study(cfg: PaperConfig, progress: Progress = None) -> StudyResult:
+    """The whole pipeline with the paper's settings; the summary is shaped as documented in the README."""
+    t0 = time.perf_counter()
+    _tick(progress, 0.02, "identification at 5 deg / 2000 rpm")
+    models, ident, model_docs = identify_models(cfg, ["ss", "narx", "hw", "tf"], 5.0)
+    t1 = time.perf_counter()
+    _tick(progress, 0.2, "closed-loop validation")
+    loop_models = {m: models[m] for m in ("ss", "narx", "hw")}
+    val = validate_models(ValidationConfig(kind="validation", plant=cfg.plant, noise=cfg.noise, seed=cfg.seed), loop_models, 5.0)
+    t2 = time.perf_counter()
+    _tick(progress, 0.3, "cruise design")
+    design = design_cruise(cfg, seed=cfg.seed, identified={5.0: (models["ss"], models["tf"], ident)})
+    t3 = time.perf_counter()
+    controllers = ["fixed_pid", "gain_scheduled", "gain_scheduled_dob", "gain_scheduled_dob_measured"]
+    metrics, channels = _cruise_runs(design, controllers, {"ramp_up": PAPER_RAMP_UP, "ramp_down": PAPER_RAMP_DOWN}, 30.0, cfg.seed, 5.0,
+                                     progress, 0.5, 1.0)
+    t4 = time.perf_counter()
+    summary = {
+        "identification": {m: {"fit_percent": e["fit_percent_chirp"], "fit_percent_steps": e["fit_percent_steps"],
+                               "fit_percent_estimation": e["fit_percent_estimation"]} for m, e in ident["methods"].items()},
+        "identification_detail": ident,
+        "validation": val["rmse"],
+        "cruise": metrics,
+        "design": _design_doc(design),
+        "paper": PAPER_FIGURES,
+        "timings_s": {"identification": t1 - t0, "validation": t2 - t1, "cruise_design": t3 - t2, "cruise_runs": t4 - t3},
+        "elapsed_s": t4 - t0,
+    }
+    return summary, channels, _units_of(channels), model_docs
+
+
+def paper_table_text(summary: dict[str, Any]) -> str:
+    """The paper's tables side by side with ours, as plain text."""
+    p = summary["paper"]
+    lines = ["Identification fit % (held-out chirp)      ours     paper"]
+    for m in ("ss", "narx", "hw"):
+        lines.append(f"  {m:<40s} {summary['identification'][m]['fit_percent']:7.2f}  {p['identification'][m]['fit_percent']:7.2f}")
+    lines.append("Closed-loop validation RMSE [Nm]           ours     paper")
+    for seq, per in summary["validation"].items():
+        for m, e in per.items():
+            ref = p["validation"].get(seq, {}).get(m, {}).get("rmse_nm")
+            lines.append(f"  {seq + ' ' + m:<40s} {e['rmse_nm']:7.4f}  {ref if ref is not None else '—':>7}" + ("  (oscillating)" if e["oscillating"] else ""))
+    lines.append("Cruise: max deviation [rpm] / RMSE [rpm]   ours            paper")
+    for ramp, per in summary["cruise"].items():
+        for c, e in per.items():
+            ref = p["cruise"][ramp].get(c)
+            ref_s = f"{ref['max_deviation_rpm']:.0f} / {ref['rmse_rpm']:.2f}" if ref else "—"
+            lines.append(f"  {ramp + ' ' + c:<40s} {e['max_deviation_rpm']:6.2f} / {e['rmse_rpm']:5.2f}   {ref_s}")
+    lines.append(f"elapsed: {summary['elapsed_s']:.2f} s")
+    return "\n".join(lines)
