@@ -126,6 +126,25 @@ def run_record(config: IdentificationConfig, kind: str, amplitude: float, lowpas
     return Record(kind, channels, full.shape[1] - n, settle_time, rec.torque_filtered_nm, lowpass.apply(channels["engine_torque_nm"]))
 
 
+def frequency_response(model: Any, n_points: int = 200) -> dict[str, list[float]] | None:
+    """Bode data of a linear model (``to_control()``), up to its Nyquist frequency; None otherwise."""
+    to_control = getattr(model, "to_control", None)
+    if to_control is None:
+        return None
+    sys = to_control()
+    dt = sys.dt if sys.dt not in (0, None, True) else None
+    top = np.pi / dt * 0.99 if dt else 2.0 * np.pi * 50.0
+    w = np.geomspace(2.0 * np.pi * 0.01, top, n_points)
+    h = np.asarray(sys(np.exp(1j * w * dt) if dt else 1j * w)).ravel()
+    delay = float(getattr(model, "delay_s", 0.0)) if not dt else 0.0
+    h = h * np.exp(-1j * w * delay)
+    return {
+        "frequency_hz": (w / (2.0 * np.pi)).tolist(),
+        "magnitude_db": (20.0 * np.log10(np.maximum(np.abs(h), 1e-300))).tolist(),
+        "phase_deg": np.degrees(np.unwrap(np.angle(h))).tolist(),
+    }
+
+
 def _model_io(rec: Record, config: IdentificationConfig, u0: float, y0: float) -> tuple[np.ndarray, np.ndarray]:
     """Input/output deviations from ``PRE_HISTORY_S`` before the excitation to the end."""
     sl = slice(max(0, rec.excitation_start - round(PRE_HISTORY_S * 1000)), None)
@@ -189,6 +208,8 @@ def run_identification(
     held_out = {k: _model_io(records[k], config, u0, y0) for k in config.validation}
     first_val = held_out[config.validation[0]] if config.validation else (None, None)
     record_delay: int | None = None  # the dead time belongs to the plant: estimate it once per record
+    traces: dict[str, dict[str, Any]] = {}
+    simulated: dict[str, np.ndarray] = {}
     for j, method in enumerate(config.methods):
         if should_cancel is not None and should_cancel():
             return {"cancelled": True, "channels": est.channels, "summary": summary, "models": models}
@@ -214,7 +235,19 @@ def run_identification(
             ud, yd = decimate(uv, factor), decimate(yv, factor)
             # From rest (the record starts in steady state); scored from the excitation on.
             first = (records[name].excitation_start - (records[name].channels["time_s"].size - uv.size)) // factor
-            entry[f"fit_percent_{name}"] = fit_percent(yd[first:], model.simulate(ud)[first:])
+            y_sim = model.simulate(ud)
+            entry[f"fit_percent_{name}"] = fit_percent(yd[first:], y_sim[first:])
+            trace = traces.setdefault(name, {"time_s": np.round(np.arange(len(yd)) * model.dt_s, 4).tolist(),
+                                             "measured_nm": np.round(yd + y0, 4).tolist()})
+            trace[method] = np.round(y_sim + y0, 4).tolist()
+        entry["residuals"] = {
+            "autocorrelation": list(model.report.residual_autocorrelation),
+            "input_cross_correlation": list(model.report.input_residual_crosscorrelation),
+            "band": model.report.correlation_band,
+        }
+        entry["bode"] = frequency_response(model)
+        y_est = model.simulate(decimate(u, factor)) + y0
+        simulated[method] = np.repeat(y_est, factor)
         zeros, poles = getattr(model, "zeros", None), getattr(model, "poles", None)
         if zeros is not None and poles is not None:
             entry["zeros"] = [[float(np.real(z)), float(np.imag(z))] for z in zeros]
@@ -222,9 +255,16 @@ def run_identification(
             entry["minimum_phase"] = bool(getattr(model, "is_minimum_phase", False))
         summary["methods"][method] = entry
         models.append({"name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm", "method": method, "model": model.to_dict()})
+    summary["held_out_traces"] = traces
     summary["elapsed_s"] = time.perf_counter() - t_start
     channels = dict(est.channels)
     channels["torque_reconstructed_nm"] = est.torque_reconstructed_nm
     channels["torque_true_filtered_nm"] = est.torque_true_filtered_nm
+    n_all, start = len(est.channels["time_s"]), max(0, est.excitation_start - round(PRE_HISTORY_S * 1000))
+    for method, y_sim in simulated.items():
+        full = np.full(n_all, np.nan)
+        m = min(len(y_sim), n_all - start)
+        full[start:start + m] = y_sim[:m]
+        channels[f"{method}_simulated_nm"] = full
     progress(1.0, "done")
     return {"cancelled": False, "channels": channels, "summary": summary, "models": models}
