@@ -261,10 +261,10 @@ def run_identification(
     channels["torque_reconstructed_nm"] = est.torque_reconstructed_nm
     channels["torque_true_filtered_nm"] = est.torque_true_filtered_nm
     n_all, start = len(est.channels["time_s"]), max(0, est.excitation_start - round(PRE_HISTORY_S * 1000))
-    for name, y_sim in simulated.items():
+    for key, y_sim in simulated.items():
         full = np.full(n_all, np.nan)
         m = min(len(y_sim), n_all - start)
         full[start:start + m] = y_sim[:m]
-        channels[f"{name}_simulated_nm"] = full
+        channels[f"{key}_simulated_nm"] = full
     progress(1.0, "done")
     return {"cancelled": False, "channels": channels, "summary": summary, "models": models}
