@@ -404,6 +404,12 @@ class ValidationConfig(RunBase):
     methods: list[Literal["ss", "narx", "hw"]] = Field(default=["ss", "narx", "hw"], min_length=1, max_length=3)
     sequences: list[Literal["full_range", "60_74_nm", "63_64_nm"]] = Field(default=["full_range", "60_74_nm", "63_64_nm"], max_length=3)
     user_steps: list[tuple[TimeS, Annotated[float, Field(ge=0.0, le=200.0)]]] = Field(default_factory=list, max_length=1000)
+    model_ids: list[Annotated[str, Field(max_length=64)]] = Field(
+        default_factory=list, max_length=3, description="stored models (GET /api/models) to validate instead of identifying new ones"
+    )
+    models: list[dict[str, Any]] = Field(
+        default_factory=list, max_length=3, description="embedded model documents; the server fills these from model_ids"
+    )
     kp_deg_per_nm: Annotated[float, Field(ge=0.0, le=10.0)] = 0.01
     ki_deg_per_nm_s: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5
     plant: PlantConfig = Field(default_factory=PlantConfig)

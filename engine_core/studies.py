@@ -15,8 +15,10 @@ import numpy as np
 from engine_core.config import PAPER_RAMP_DOWN, PAPER_RAMP_UP, CruiseConfig, IdentificationConfig, PaperConfig, ValidationConfig
 from engine_core.control.cruise import CruiseDesign, design_cruise, simulate_cruise
 from engine_core.control.validation import validate_models
+from engine_core.errors import ConfigError
 from engine_core.identification.base import IdentifiedModel, model_from_dict
 from engine_core.identification.experiment import run_identification
+from engine_core.units import unit_from_name
 
 Progress = Callable[[float, str], None] | None
 StudyResult = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str], list[dict[str, Any]]]
@@ -68,14 +70,28 @@ def _overlay_channels(overlays: dict[str, dict[str, np.ndarray]]) -> dict[str, n
 
 def validation_study(cfg: ValidationConfig, progress: Progress = None) -> StudyResult:
     """Identify SS / NARX / HW at the operating point, then validate each in the torque loop."""
-    _tick(progress, 0.05, "identifying models")
-    models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg)
+    if cfg.model_ids and not cfg.models:
+        raise ConfigError("model_ids", "stored models are resolved by the run history; submit this run through the REST API")
+    if cfg.models:
+        try:
+            models = {str(d["method"]): model_from_dict(d["model"]) for d in cfg.models}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError("models", f"not a stored model document ({exc})") from exc
+        ops = {round(m.u_offset, 6) for m in models.values()}
+        if len(ops) != 1:
+            raise ConfigError("model_ids", f"the models come from different operating points ({sorted(ops)} deg)")
+        model_docs: list[dict[str, Any]] = []
+        throttle, ident = ops.pop(), {"methods": {}, "source": "stored models"}
+    else:
+        _tick(progress, 0.05, "identifying models")
+        models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg)
+        throttle = cfg.throttle_deg
     _tick(progress, 0.5, "running the torque loops")
-    val = validate_models(cfg, models, cfg.throttle_deg)
+    val = validate_models(cfg, models, throttle)
     summary = {"rmse": val["rmse"], "pi": val["pi"], "sequences": val["sequences"], "pre_roll_s": val["pre_roll_s"],
-               "identification": ident["methods"]}
+               "identification": ident["methods"], "model_ids": list(cfg.model_ids), "operating_throttle_deg": throttle}
     channels = _overlay_channels(val["overlays"])
-    units = {k: "Nm" for k in channels} | {"time_s": "s", "sequence_index": "-"}
+    units = _units_of(channels)
     return summary, channels, units, model_docs
 
 
@@ -107,13 +123,7 @@ def _cruise_runs(design: CruiseDesign, controllers: list[str], loads: dict[str, 
 
 
 def _units_of(channels: dict[str, np.ndarray]) -> dict[str, str]:
-    def unit(name: str) -> str:
-        for suffix, u in (("_rpm", "rpm"), ("_deg", "deg"), ("_nm", "Nm"), ("time_s", "s")):
-            if name.endswith(suffix):
-                return u
-        return "-"
-
-    return {k: unit(k) for k in channels}
+    return {k: unit_from_name(k) for k in channels}
 
 
 def cruise_study(cfg: CruiseConfig, progress: Progress = None) -> StudyResult:

@@ -129,7 +129,7 @@ class RunService:
     # --- create -------------------------------------------------------------------------
     def create(self, doc: Any, *, rerun_of: str | None = None) -> S.RunCreated:
         """Validate a run document, store it and start it (pool job, or live session)."""
-        config = parse_run_config(doc, max_duration_s=self.settings.max_run_duration_s)
+        config = parse_run_config(self._resolve_models(doc), max_duration_s=self.settings.max_run_duration_s)
         canonical = config.model_dump(mode="json")
         is_live = isinstance(config, LiveConfig)
         (self.live if is_live else self.jobs).check_capacity()
@@ -155,6 +155,21 @@ class RunService:
         return S.RunCreated(
             id=run_id, kind=config.kind, status="queued", url=f"/api/runs/{run_id}", stream_url=f"/api/runs/{run_id}/stream"
         )
+
+    def _resolve_models(self, doc: Any) -> Any:
+        """Embed the stored models a validation run references by id (``model_ids``)."""
+        if not (isinstance(doc, dict) and doc.get("kind") == "validation" and doc.get("model_ids")):
+            return doc
+        ids = doc["model_ids"]
+        if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+            raise Unprocessable("model_ids must be a list of model ids (strings)", field="model_ids")
+        models = []
+        for k, model_id in enumerate(ids):
+            try:
+                models.append(self.get_model(model_id).data)
+            except NotFound as exc:
+                raise Unprocessable(f"no stored model with id {model_id!r}", field=f"model_ids.{k}") from exc
+        return {**doc, "models": models}
 
     def _fail_unstarted(self, run_id: str, reason: str) -> None:
         def _do(session: Any) -> None:
@@ -481,8 +496,8 @@ class RunService:
     ) -> S.SignalsPublic:
         """Chosen channels over a time window, min/max-decimated to at most ``max_points``."""
         row = self._row(run_id)
-        wanted = _parse_channels(channels)
         source, data = self._channels_of(row)
+        wanted = _parse_channels(channels, data)
         limit = max_points or self.settings.signals_default_max_points
         if not data:
             return S.SignalsPublic(
@@ -516,7 +531,7 @@ class RunService:
         names = [n for n, _ in CHANNELS if n in data] + [n for n in data if n not in CHANNEL_UNITS]
 
         def gen() -> Iterator[bytes]:
-            yield (",".join(f"{n} [{CHANNEL_UNITS.get(n, '-')}]" for n in names) + "\n").encode()
+            yield (",".join(f"{n} [{u}]" for n, u in channel_units(names).items()) + "\n").encode()
             n = len(data["time_s"])
             step = 20_000
             for lo in range(0, n, step):
@@ -534,7 +549,8 @@ class RunService:
 
         row, data = self._finished_signals(run_id)
         names = [n for n, _ in CHANNELS if n in data] + [n for n in data if n not in CHANNEL_UNITS]
-        fields = [pa.field(n, pa.from_numpy_dtype(data[n].dtype), metadata={"unit": CHANNEL_UNITS.get(n, "-")}) for n in names]
+        units = channel_units(names)
+        fields = [pa.field(n, pa.from_numpy_dtype(data[n].dtype), metadata={"unit": units[n]}) for n in names]
         meta = {
             "enginebench.run_id": row.id,
             "enginebench.kind": row.kind,
@@ -543,7 +559,7 @@ class RunService:
             "enginebench.seed": str(row.seed),
             "enginebench.code_version": row.code_version,
             "enginebench.engine_core_version": __version__,
-            "enginebench.units": json.dumps({n: CHANNEL_UNITS.get(n, "-") for n in names}),
+            "enginebench.units": json.dumps(units),
         }
         table = pa.Table.from_arrays([pa.array(data[n]) for n in names], schema=pa.schema(fields, metadata=meta))
         sink = io.BytesIO()
@@ -571,13 +587,16 @@ def _like_pattern(q: str) -> str:
     return "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
 
 
-def _parse_channels(channels: str | None) -> list[str]:
+def _parse_channels(channels: str | None, data: dict[str, np.ndarray]) -> list[str]:
+    """Requested channel names, checked against the run's own channels (or the bench's)."""
+    available = [n for n in data if n != "time_s"] if data else [n for n, _ in CHANNELS]
     if not channels:
-        return [n for n, _ in CHANNELS]
+        return available
     names = [c.strip() for c in channels.split(",") if c.strip()]
-    unknown = [n for n in names if n not in CHANNEL_UNITS]
+    known = set(available) | set(CHANNEL_UNITS)
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise Unprocessable(f"unknown channel(s) {', '.join(unknown)}; allowed: {', '.join(CHANNEL_UNITS)}", field="channels")
+        raise Unprocessable(f"unknown channel(s) {', '.join(unknown)}; this run has: {', '.join(available)}", field="channels")
     if "time_s" in names:
         names.remove("time_s")
     return names

@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from engine_core.plant.layout import CHANNEL_UNITS
+from engine_core.units import unit_from_name
 
 
 def channel_units(names: list[str] | tuple[str, ...]) -> dict[str, str]:
     """Unit of each channel name (``"-"`` if unknown)."""
-    return {n: CHANNEL_UNITS.get(n, "-") for n in names}
+    return {n: CHANNEL_UNITS.get(n) or unit_from_name(n) for n in names}
 
 
 def write_signals(directory: Path, run_id: str, channels: dict[str, np.ndarray]) -> str:

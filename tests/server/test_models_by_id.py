@@ -1,0 +1,37 @@
+"""Identified models are stored with their run and a validation run can reference them by id."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from tests.server.conftest import wait_terminal
+
+
+def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
+    r = client.post("/api/runs", json={"kind": "identification", "methods": ["ss", "hw"], "validation": ["steps"],
+                                       "excitation": {"duration_s": 10.0}})
+    assert r.status_code == 201, r.text
+    run = wait_terminal(client, r.json()["id"], timeout_s=120.0)
+    assert run["status"] == "succeeded", run["reason"]
+    models = client.get("/api/models", params={"run_id": run["id"]}).json()["items"]
+    assert sorted(m["name"].split(" ")[0] for m in models) == ["hw", "ss"]
+    detail = client.get(f"/api/models/{models[0]['id']}").json()
+    assert detail["data"]["model"]["method"] == detail["data"]["method"] == models[0]["name"].split(" ")[0]
+    # Signals of a non-bench kind: its own channels, with units from their names.
+    sig = client.get(f"/api/runs/{run['id']}/signals", params={"channels": "torque_reconstructed_nm,ss_simulated_nm", "max_points": 500}).json()
+    assert sig["units"] == {"torque_reconstructed_nm": "Nm", "ss_simulated_nm": "Nm"}
+
+    v = client.post("/api/runs", json={"kind": "validation", "model_ids": [m["id"] for m in models], "sequences": ["63_64_nm"]})
+    assert v.status_code == 201, v.text
+    val = wait_terminal(client, v.json()["id"], timeout_s=120.0)
+    assert val["status"] == "succeeded", val["reason"]
+    assert set(val["summary"]["rmse"]["63_64_nm"]) == {"ss", "hw"}
+    assert val["summary"]["model_ids"] == [m["id"] for m in models]
+    assert val["summary"]["operating_throttle_deg"] == 5.0
+
+
+def test_unknown_model_id_is_a_422_naming_the_entry(client: TestClient) -> None:
+    r = client.post("/api/runs", json={"kind": "validation", "model_ids": ["nope"]})
+    assert r.status_code == 422
+    err = r.json()["error"]
+    assert err["field"] == "model_ids.0" and "nope" in err["message"]
