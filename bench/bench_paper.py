@@ -19,7 +19,15 @@ def main() -> None:
     subprocess.run([sys.executable, "-c", "import engine_core.runs, engine_core.studies; from engine_core.plant import Bench; Bench()"], check=True)
     print(f"warm-up (fresh process: imports + compiled-kernel cache load): {time.perf_counter() - t0:.2f} s")
 
-    from engine_core.config import PAPER_RAMP_DOWN, PAPER_RAMP_UP, CruiseDesignConfig, DobConfig, NoiseConfig, PaperConfig, StepsLoad
+    from engine_core.config import (
+        PAPER_RAMP_DOWN,
+        PAPER_RAMP_UP,
+        CruiseDesignConfig,
+        DobConfig,
+        NoiseConfig,
+        PaperConfig,
+        StepsLoad,
+    )
     from engine_core.control.cruise import design_cruise, simulate_cruise
     from engine_core.studies import paper_study, paper_table_text
 
