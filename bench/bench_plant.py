@@ -59,12 +59,17 @@ def main() -> None:
         t_warm = _fresh_process_first_call(cold)
     print(f"compile / warm-up: fresh process, empty cache {t_cold:.2f} s; fresh process, warm cache {t_warm:.2f} s (import + first step)")
 
+    from engine_core.plant.bench import build_tables
+
     _end_to_end()  # warm this process
+    build_tables.cache_clear()
+    first = _end_to_end()
     times = [_end_to_end() for _ in range(5)]
     best = min(times)
     n = 60_000
     print(f"end to end (config -> result), 60 s at 1 kHz: best {best * 1e3:.1f} ms of 5, "
-          f"{n / best / 1e6:.2f} M steps/s, real-time factor {60.0 / best:,.0f}x")
+          f"{n / best / 1e6:.2f} M steps/s, real-time factor {60.0 / best:,.0f}x "
+          f"(a new parameter set, tables built: {first * 1e3:.1f} ms, {n / first / 1e6:.2f} M steps/s)")
 
     cfg = parse_run_config(CHIRP)
     t0 = time.perf_counter()
@@ -84,7 +89,7 @@ def main() -> None:
     def step_once(b, k: int, fn) -> None:
         out = np.empty((L.N_CHANNELS, 1))
         t = b.tables
-        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa,
+        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay,
            inp.throttle_cmd_deg[k:k + 1], inp.mode[k:k + 1], inp.setpoint_rpm[k:k + 1], inp.load_torque_nm[k:k + 1],
            np.zeros(1), np.zeros(1), out, 0)
 

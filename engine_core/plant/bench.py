@@ -7,6 +7,7 @@ controllers all drive it through :meth:`Bench.advance`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -24,13 +25,17 @@ from engine_core.plant.engine import (
     throttle_area_m2,
     throttle_flow,
 )
-from engine_core.plant.kernel import RAD_S_TO_RPM, run_kernel
+from engine_core.plant.kernel import RAD_S_TO_RPM, TURBO_TABLE_STEP_KG_S, run_kernel
 from engine_core.plant.params import BenchParams, LimitParams, SensorParams
 
 #: Fixed control rate of the bench [s].
 CONTROL_PERIOD_S = 1e-3
 #: Uniform speed grid of the kernel's speed tables [rpm].
 TABLE_RPM0, TABLE_DRPM, TABLE_N = 0.0, 10.0, 1001
+#: Throttle-area table points over 0..(90 - phi0) deg (0.005 deg apart).
+AREA_TABLE_N = 14_801
+#: Turbo-lag decay table points over exhaust flow 0..0.4 kg/s.
+TURBO_TABLE_N = 4_001
 #: Longest induction-to-power delay the buffer holds [s] (reached below 60 rpm at 360 deg).
 MAX_DELAY_S = 0.9 * L.DELAY_BUFFER_LEN * CONTROL_PERIOD_S
 
@@ -44,6 +49,8 @@ class KernelTables:
     c_ev: np.ndarray
     boost_pa: np.ndarray
     friction_base_pa: np.ndarray
+    area_m2: np.ndarray
+    turbo_decay: np.ndarray
 
 
 def friction_base_pa(params: BenchParams, speed_rpm: np.ndarray) -> np.ndarray:
@@ -59,6 +66,7 @@ def friction_base_pa(params: BenchParams, speed_rpm: np.ndarray) -> np.ndarray:
     )
 
 
+@functools.lru_cache(maxsize=32)
 def build_tables(
     params: BenchParams,
     limits: LimitParams,
@@ -66,7 +74,10 @@ def build_tables(
     setpoint_ramp_rpm_per_s: float = 0.0,
     dt_s: float = CONTROL_PERIOD_S,
 ) -> KernelTables:
-    """Fold the frozen parameter sets into the kernel's constants vector and tables."""
+    """Fold the frozen parameter sets into the kernel's constants vector and tables.
+
+    Cached: the arguments are frozen and the returned arrays are never written to.
+    """
     e, d, s, k = params.engine, params.dyno, params.shaft, params.controller
     c = np.zeros(L.N_CONSTANTS)
     c[L.C_DT_S] = dt_s
@@ -125,12 +136,19 @@ def build_tables(
     c[L.C_THR_MAX_DEG] = 90.0 - e.throttle_closed_angle_deg
     c[L.C_MAX_DELAY_S] = MAX_DELAY_S
     grid = TABLE_RPM0 + TABLE_DRPM * np.arange(TABLE_N)
+    angles = np.linspace(0.0, c[L.C_THR_MAX_DEG], AREA_TABLE_N)
+    flows = TURBO_TABLE_STEP_KG_S * np.arange(TURBO_TABLE_N)
+    tau = np.clip(e.turbo_time_constant_s * (e.turbo_reference_flow_kg_per_s / np.maximum(flows, 1e-6)) ** 0.7,
+                  e.turbo_time_constant_min_s, e.turbo_time_constant_max_s)
     return KernelTables(
         constants=c,
         psi=psi_table(e),
         c_ev=np.interp(grid, e.c_ev_speed_rpm, e.c_ev),
         boost_pa=np.interp(grid, e.boost_speed_rpm, e.boost_max_kpa) * 1e3,
         friction_base_pa=friction_base_pa(params, grid),
+        area_m2=np.array([throttle_area_m2(float(x), e.throttle_diameter_m, e.throttle_closed_angle_deg,
+                                           e.throttle_discharge_coefficient, e.throttle_leak_area_m2) for x in angles]),
+        turbo_decay=np.exp(-dt_s / tau),
     )
 
 
@@ -175,7 +193,7 @@ def engine_steady_state(params: BenchParams, tables: KernelTables, throttle_deg:
     c = tables.constants
     w = speed_rpm / RAD_S_TO_RPM
     a = min(max(throttle_deg, 0.0), c[L.C_THR_MAX_DEG])
-    area = throttle_area_m2(a, c[L.C_THR_D], c[L.C_THR_PHI0], c[L.C_THR_CD], c[L.C_THR_LEAK])
+    area = table_lookup(tables.area_m2, a, 0.0, c[L.C_THR_MAX_DEG] / (len(tables.area_m2) - 1))
     k_cyl = (
         table_lookup(tables.c_ev, speed_rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM])
         * c[L.C_VD_M3]
@@ -354,7 +372,7 @@ class Bench:
         of per-period external control.  Returns samples written and the ``CODE_*`` status."""
         t = self.tables
         n_done, code = run_kernel(
-            self.state, self.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa,
+            self.state, self.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay,
             throttle_cmd_deg, mode, setpoint_rpm, load_torque_nm, speed_noise_rpm, flange_noise_nm, out, offset,
         )
         return int(n_done), int(code)

@@ -14,6 +14,9 @@ Discretisation (plant.md §4d)
   ``p+ = p + h f / (1 - h/2 df/dp)``, second order and A-stable, so the fast throttle
   eigenvalue near Pi -> 1 (about -4700 1/s at WOT) needs no small step.
 * Boost pressure: exact first-order lag with the flow-dependent turbo time constant.
+* Expensive smooth functions of one variable (throttle area vs angle, the turbo lag's
+  per-period decay vs exhaust flow, Psi, speed tables) are tabulated on fine uniform
+  grids and interpolated linearly; their errors are tested against the exact forms.
 * Induction-to-power delay: ring buffer of fuel per crank radian at the control rate,
   read with linear interpolation at ``t - dtheta_ip / (6 N)``.
 """
@@ -30,7 +33,6 @@ from engine_core.plant.engine import (
     cylinder_flow,
     smoothstep,
     table_lookup,
-    throttle_area_m2,
     throttle_flow,
 )
 from engine_core.plant.layout import (
@@ -77,19 +79,11 @@ from engine_core.plant.layout import (
     C_SQRT_RT_IC,
     C_TAB_DRPM,
     C_TAB_RPM0,
-    C_TAU_TC0,
-    C_TAU_TC_MAX,
-    C_TAU_TC_MIN,
-    C_THR_CD,
-    C_THR_D,
-    C_THR_LEAK,
     C_THR_MAX_DEG,
-    C_THR_PHI0,
     C_TORQUE_PER_PA,
     C_TRIP_RPM,
     C_VBUS,
     C_VD_M3,
-    C_W_TC0,
     C_WARN_RPM,
     CODE_NONFINITE,
     CODE_OK,
@@ -142,6 +136,8 @@ from engine_core.plant.layout import (
 )
 
 RAD_S_TO_RPM = 30.0 / math.pi
+#: Grid step of the turbo-lag decay table over exhaust flow [kg/s].
+TURBO_TABLE_STEP_KG_S = 1e-4
 
 
 @njit(cache=True)
@@ -170,6 +166,8 @@ def run_kernel(
     cev_tab: np.ndarray,
     boost_tab: np.ndarray,
     fric_tab: np.ndarray,
+    area_tab: np.ndarray,
+    turbo_decay_tab: np.ndarray,
     throttle_cmd_deg: np.ndarray,
     mode: np.ndarray,
     setpoint_rpm: np.ndarray,
@@ -193,7 +191,8 @@ def run_kernel(
     n = throttle_cmd_deg.shape[0]
     dt = c[C_DT_S]
     h = 0.5 * dt
-    nbuf = buf.shape[0]
+    mask = buf.shape[0] - 1  # the buffer length is a power of two
+    area_step = c[C_THR_MAX_DEG] / (area_tab.shape[0] - 1)
     rpm0 = c[C_TAB_RPM0]
     drpm = c[C_TAB_DRPM]
     decay = c[C_ETC_DECAY]
@@ -253,7 +252,7 @@ def run_kernel(
         # Engine algebra at the start of the period.
         w_exh = state[S_EXHAUST_FLOW_KG_S]
         p_em = c[C_P_AMB] + c[C_PEM_OFFSET] + c[C_PEM_PER_FLOW] * w_exh + c[C_PEM_BOOST] * max(p_ic - c[C_P_AMB], 0.0)
-        area = throttle_area_m2(a, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        area = table_lookup(area_tab, a, 0.0, area_step)
         w_th, _ = throttle_flow(area, p_ic, p_im, c[C_SQRT_RT_IC], psi_tab)
         k_cyl = table_lookup(cev_tab, rpm, rpm0, drpm) * k_cyl_per_cev * max(w, 0.0)
         w_cyl, _ = cylinder_flow(p_im, p_em, k_cyl, c[C_RC], c[C_RESID_EXP])
@@ -266,8 +265,8 @@ def run_kernel(
         pos = widx - delay_s / dt
         j0 = math.floor(pos)
         frac = pos - j0
-        i0 = int(j0) % nbuf
-        i1 = (i0 + 1) % nbuf
+        i0 = int(j0) & mask
+        i1 = (i0 + 1) & mask
         fuel_delayed = buf[i0] + frac * (buf[i1] - buf[i0])
         t_e, t_ind, t_pump, t_fric = brake_torque(
             fuel_delayed,
@@ -323,19 +322,17 @@ def run_kernel(
         a_q1 = cmd + (a - cmd) * decay_q1
         a_q3 = cmd + (a - cmd) * decay_q3
         a_next = cmd + (a - cmd) * decay
-        area1 = throttle_area_m2(a_q1, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        area1 = table_lookup(area_tab, a_q1, 0.0, area_step)
         f1, j1 = _manifold_rate(p_im, p_ic, area1, p_em, k_cyl, c, psi_tab)
         p_mid = p_im + h * f1 / (1.0 - 0.5 * h * min(j1, 0.0))
-        area3 = throttle_area_m2(a_q3, c[C_THR_D], c[C_THR_PHI0], c[C_THR_CD], c[C_THR_LEAK])
+        area3 = table_lookup(area_tab, a_q3, 0.0, area_step)
         f3, j3 = _manifold_rate(p_mid, p_ic, area3, p_em, k_cyl, c, psi_tab)
         p_im_next = p_mid + h * f3 / (1.0 - 0.5 * h * min(j3, 0.0))
         demand = smoothstep((cmd - c[C_BOOST_A0]) / (c[C_BOOST_A1] - c[C_BOOST_A0]))
         p_boost = table_lookup(boost_tab, rpm, rpm0, drpm)
         p_ic_ss = c[C_P_AMB] + demand * (p_boost - c[C_P_AMB]) - c[C_K_LOSS] * w_th * w_th
         w_exh_next = w_cyl + fuel_per_rad * w
-        tau_tc = c[C_TAU_TC0] * (c[C_W_TC0] / max(w_exh_next, 1e-6)) ** 0.7
-        tau_tc = min(max(tau_tc, c[C_TAU_TC_MIN]), c[C_TAU_TC_MAX])
-        p_ic_next = p_ic_ss + (p_ic - p_ic_ss) * math.exp(-dt / tau_tc)
+        p_ic_next = p_ic_ss + (p_ic - p_ic_ss) * table_lookup(turbo_decay_tab, w_exh_next, 0.0, TURBO_TABLE_STEP_KG_S)
 
         flange_raw = t_e - c[C_FLANGE_J] * (w_next - w) / dt
         flange = state[S_FLANGE_NM] + c[C_FLANGE_ALPHA] * (flange_raw - state[S_FLANGE_NM])
@@ -381,5 +378,5 @@ def run_kernel(
         state[S_STEP] += 1.0
         state[S_FLANGE_NM] = flange
         state[S_PREV_MODE] = m
-        state[S_BUF_INDEX] = (widx + 1) % nbuf
+        state[S_BUF_INDEX] = (widx + 1) & mask
     return n, CODE_OK

@@ -35,7 +35,7 @@ def test_compiled_and_uncompiled_kernel_are_bit_identical() -> None:
         b = Bench(throttle_deg=5.0)
         out = np.empty((L.N_CHANNELS, n))
         t = b.tables
-        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, cmd,
+        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay, cmd,
            np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n), np.zeros(n), np.zeros(n), out, 0)
         outs.append(out)
     assert np.array_equal(outs[0], outs[1])
@@ -63,3 +63,25 @@ def test_armature_shaft_zoh_matches_scipy_cont2discrete() -> None:
     np.testing.assert_allclose(phi, ad, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(gam, bd, rtol=1e-10, atol=1e-12)
     assert abs(phi[0, 0] - np.exp(-1e-3 / (d.armature_inductance_h / d.armature_resistance_ohm))) < 0.01  # plant.md: 0.347
+
+
+def test_kernel_tables_match_the_exact_functions() -> None:
+    """Throttle area and turbo-lag decay tables against the exact expressions."""
+    from engine_core.plant.bench import build_tables
+    from engine_core.plant.engine import throttle_area_m2 as exact_area
+    from engine_core.plant.kernel import TURBO_TABLE_STEP_KG_S
+    from engine_core.plant.params import LimitParams, SensorParams
+
+    p = BenchParams()
+    e = p.engine
+    t = build_tables(p, LimitParams(), SensorParams())
+    angles = np.linspace(0.0, 74.0, 7919)
+    approx = np.interp(angles, np.linspace(0.0, 74.0, len(t.area_m2)), t.area_m2)
+    exact = np.array([exact_area(float(a), e.throttle_diameter_m, e.throttle_closed_angle_deg, e.throttle_discharge_coefficient,
+                                 e.throttle_leak_area_m2) for a in angles])
+    assert np.max(np.abs(approx - exact)) < 1e-11  # m²; the smallest area is the 7 mm² leak
+    flows = np.linspace(0.0, 0.39, 5003)
+    tau = np.clip(0.6 * (0.05 / np.maximum(flows, 1e-6)) ** 0.7, 0.15, 2.5)
+    decay = np.interp(flows, TURBO_TABLE_STEP_KG_S * np.arange(len(t.turbo_decay)), t.turbo_decay)
+    # 2.1e-7 measured, at the clip kinks between nodes: < 0.1 % of the per-period change 1 - decay >= 4e-4.
+    assert np.max(np.abs(decay - np.exp(-1e-3 / tau))) < 5e-7
