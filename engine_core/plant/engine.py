@@ -56,7 +56,7 @@ def psi_table(params: EngineParams, n_intervals: int = 4000) -> np.ndarray:
     return np.array([psi_exact(float(p), params.gamma, params.pressure_ratio_linear) for p in grid])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def throttle_area_m2(
     angle_deg: float, diameter_m: float, closed_angle_deg: float, cd: float, leak_m2: float
 ) -> float:
@@ -66,7 +66,7 @@ def throttle_area_m2(
     return leak_m2 + cd * 0.25 * math.pi * diameter_m * diameter_m * (1.0 - math.cos(a + phi0) / math.cos(phi0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def table_lookup(table: np.ndarray, x: float, x0: float, dx: float) -> float:
     """Linear interpolation on a uniform grid ``x0 + k dx``, clamped at both ends."""
     u = (x - x0) / dx
@@ -80,7 +80,7 @@ def table_lookup(table: np.ndarray, x: float, x0: float, dx: float) -> float:
     return table[j] + f * (table[j + 1] - table[j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def smoothstep(x: float) -> float:
     """C1 smoothstep on [0, 1]: 0 below, 1 above, ``3x^2 - 2x^3`` between."""
     if x <= 0.0:
@@ -90,7 +90,7 @@ def smoothstep(x: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def psi_lookup(psi_tab: np.ndarray, pressure_ratio: float) -> tuple[float, float]:
     """Psi and dPsi/dPi from the uniform table on [0, 1] (value and local slope)."""
     n = psi_tab.shape[0]
@@ -102,7 +102,7 @@ def psi_lookup(psi_tab: np.ndarray, pressure_ratio: float) -> tuple[float, float
     return psi_tab[j] + f * (psi_tab[j + 1] - psi_tab[j]), slope
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def throttle_flow(
     area_m2: float, p_up_pa: float, p_down_pa: float, sqrt_rt: float, psi_tab: np.ndarray
 ) -> tuple[float, float]:
@@ -121,7 +121,7 @@ def throttle_flow(
     return -area_m2 * p_down_pa / sqrt_rt * psi, -area_m2 / sqrt_rt * (psi - ratio * dpsi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cylinder_flow(
     p_im_pa: float, p_em_pa: float, k_cyl: float, compression_ratio: float, resid_exp: float
 ) -> tuple[float, float]:
@@ -142,7 +142,7 @@ def cylinder_flow(
     return flow, k_cyl * (compression_ratio - (1.0 - resid_exp) * x)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def brake_torque(
     fuel_per_rad_kg: float,
     p_im_pa: float,

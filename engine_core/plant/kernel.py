@@ -140,7 +140,7 @@ RAD_S_TO_RPM = 30.0 / math.pi
 TURBO_TABLE_STEP_KG_S = 1e-4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _manifold_rate(
     p_im: float,
     p_ic: float,
@@ -157,7 +157,7 @@ def _manifold_rate(
     return g * (w_th - w_cyl), g * (dw_th - dw_cyl)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_kernel(
     state: np.ndarray,
     buf: np.ndarray,
