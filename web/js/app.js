@@ -13,7 +13,7 @@ const routes = [
   [/^\/history$/, (m, q) => renderHistory(main(), q), "history"],
   [/^\/compare$/, (m, q) => renderCompare(main(), q), "history"],
   [/^\/runs\/([0-9a-zA-Z_-]+)$/, (m) => renderRun(main(), m[1]), "history"],
-  [/^\/(identify|validate|cruise|paper)$/, (m) => renderKind(main(), m[1]), null],
+  [/^\/(identify|validate|cruise|paper)$/, (m, q) => renderKind(main(), m[1], q), null],
 ];
 
 const main = () => $("#main");

@@ -178,3 +178,25 @@ export function purge(root) {
   if (!window.Plotly) return;
   for (const node of root.querySelectorAll(".js-plotly-plot")) window.Plotly.purge(node);
 }
+
+/**
+ * A static plot from raw plotly traces on the console theme: `layout` is merged over
+ * baseLayout({title, xTitle, yTitle}) (axis objects merged one level deep).
+ */
+export async function plotFigure(container, { title, xTitle, yTitle, traces, layout = {} }) {
+  const Plotly = await loadPlotly();
+  const base = baseLayout({ title, yTitle, xTitle });
+  // title on the first line, the legend under it (above the plot area), so long legends never cover the title
+  const nLegend = traces.filter((t) => t.showlegend !== false && t.name).length;
+  const rows = Math.max(1, Math.ceil(nLegend / Math.max(1, Math.floor((container.clientWidth || 600) / 190))));
+  base.title = { ...base.title, y: 1, yref: "container", yanchor: "top", pad: { t: 8 } };
+  base.legend = { ...base.legend, x: 0, xanchor: "left", y: 1.0, yanchor: "bottom" };
+  base.margin = { ...base.margin, t: 30 + 17 * rows };
+  const merged = { ...base, ...layout };
+  for (const ax of ["xaxis", "yaxis"]) if (layout[ax]) merged[ax] = { ...base[ax], ...layout[ax], title: layout[ax].title || base[ax].title };
+  for (const ax of ["xaxis2", "yaxis2"]) if (layout[ax]) merged[ax] = { gridcolor: "#26303d", zerolinecolor: "#394555", ...layout[ax] };
+  if (!traces.length || traces.every((t) => !(t.x || []).length)) {
+    merged.annotations = [...(merged.annotations || []), { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } }];
+  }
+  await Plotly.react(container, traces, merged, plotConfig);
+}

@@ -1,10 +1,15 @@
-// Identify / Validate / Cruise / Paper: forms for run kinds the server may not offer yet.
-// When GET /api/meta does not list the kind, the page says so instead of offering a Run button.
+// Identify / Validate / Cruise / Paper pages: forms on the server's run schemas
+// (engine_core.config: IdentificationConfig, ValidationConfig, CruiseConfig, PaperConfig),
+// a run with progress and cancel, then the result panels of studies.js on the same page.
+// `#/<page>?run=<id>` re-shows a run's results (the page sets it when a run starts).
 import { api } from "./api.js";
-import { el, fmt, fmtDate, buildForm, humanize, statusBadge, nest } from "./ui.js";
+import { el, fmt, fmtDate, buildForm, humanize, statusBadge, nest, progressBar, toast } from "./ui.js";
 import { plotChannels, loadPlotly } from "./charts.js";
+import { renderStudy, PAPER_RAMPS, CONTROLLER_NAMES } from "./studies.js";
+import { setStatus } from "./app.js";
 
 const NYQ = 500;
+const ACTIVE = ["queued", "running"];
 
 /** Eq. 18: u(t) = A cos(w1 t + (w2 − w1) t² / (2N)) + offset, with w = 2πf [rad/s] and N the sweep length [s]. */
 export function chirp({ amplitude_deg: A, offset_deg: off, start_hz: f1, end_hz: f2, duration_s: N }, n = 4000) {
@@ -19,158 +24,307 @@ export function chirp({ amplitude_deg: A, offset_deg: off, start_hz: f1, end_hz:
   return { t, u };
 }
 
+/** A load profile sampled at `t` (engine_core.signals semantics: ramp/steps/sine/table/constant). */
+export function loadSignal(load, t) {
+  const interp = (x, xs, ys) => {
+    if (x <= xs[0]) return ys[0];
+    for (let i = 1; i < xs.length; i++) if (x <= xs[i]) return ys[i - 1] + ((ys[i] - ys[i - 1]) * (x - xs[i - 1])) / (xs[i] - xs[i - 1] || 1);
+    return ys[ys.length - 1];
+  };
+  return t.map((x) => {
+    switch (load.type) {
+      case "ramp": return interp(x, [load.start_s, load.end_s], [load.start_nm, load.end_nm]);
+      case "steps": { let v = load.initial_nm; for (const [ts, vs] of [...load.steps].sort((a, b) => a[0] - b[0])) if (x >= ts) v = vs; return v; }
+      case "sine": return x < load.start_s ? load.offset_nm : load.offset_nm + load.amplitude_nm * Math.sin(2 * Math.PI * load.frequency_hz * (x - load.start_s));
+      case "table": { const p = [...load.points].sort((a, b) => a[0] - b[0]); return interp(x, p.map((q) => q[0]), p.map((q) => q[1])); }
+      default: return load.torque_nm ?? 0;
+    }
+  });
+}
+
+const CHECK_AT_LEAST_ONE = (what) => (v) => (v.length ? "" : `choose at least one ${what}`);
+const exIs = (...types) => (v) => types.includes(v["excitation.type"]);
+const loadIs = (...types) => (v) => types.includes(v["load.type"]);
+const dropNull = (o) => Object.fromEntries(Object.entries(o).filter(([, x]) => x !== null && x !== undefined && !(typeof x === "number" && Number.isNaN(x))));
+
+function parseList(text) {
+  return String(text).split(/[,;\s]+/).filter(Boolean).map(Number);
+}
+
 const PAGES = {
   identify: {
     kind: "identification", title: "Identify",
-    intro: "Closed-loop identification (paper §3–4): the dyno holds the operating speed while the throttle is excited around its operating point (chirp, Eq. 18; multisine or PRBS); the selected estimators fit throttle → torque models, validated on held-out chirp/step records.",
-    specs: [
+    intro: "Closed-loop identification (paper §3–4): the dyno holds the operating speed while the throttle is excited around its operating point (chirp, Eq. 18; multisine or PRBS). Engine torque is rebuilt from the speed error (Eq. 17) and each selected estimator fits a throttle → torque model, scored on held-out chirp and step records.",
+    specs: (f) => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
+      { path: "throttle_deg", label: "Operating throttle", unit: "deg", type: "number", min: 1, max: 30, value: 5, step: 0.5 },
       { path: "speed_rpm", label: "Operating speed", unit: "rpm", type: "number", min: 800, max: 3500, value: 2000, step: 50 },
-      { path: "throttle_deg", label: "Operating throttle (offset)", unit: "deg", type: "number", min: 1, max: 30, value: 5, step: 0.5 },
       { path: "excitation.type", label: "Excitation", type: "select", value: "chirp", options: [["chirp", "Chirp (Eq. 18)"], ["multisine", "Multisine"], ["prbs", "PRBS"]] },
-      { path: "excitation.amplitude_deg", label: "Amplitude A", unit: "deg", type: "number", min: 0, minExclusive: true, max: 10, value: "", optional: true, step: 0.1, help: "empty = automatic (≈ ±12 Nm torque swing)" },
-      { path: "excitation.start_hz", label: "Start frequency f₁", unit: "Hz", type: "number", min: 0, minExclusive: true, max: NYQ, value: 0.1, step: 0.1, show: (v) => v["excitation.type"] === "chirp" },
-      { path: "excitation.end_hz", label: "End frequency f₂", unit: "Hz", type: "number", min: 0, minExclusive: true, max: NYQ, value: 10, step: 0.5,
-        help: "must stay below 0.4 × decimation rate", check: (f2) => {
-          const q = (k) => Number(document.querySelector(`[data-field="${k}"] input`)?.value);
-          const f1 = q("excitation.start_hz"), dec = q("decimate_to_hz");
+      { path: "excitation.amplitude_deg", label: "Amplitude A", unit: "deg", type: "number", min: 0, minExclusive: true, max: 10, value: "", optional: true, step: 0.1, placeholder: "automatic", help: "blank = automatic per operating point (≈ ±12 Nm torque swing)" },
+      { path: "excitation.start_hz", label: "Start frequency f₁", unit: "Hz", type: "number", min: 0, minExclusive: true, max: NYQ, value: 0.1, step: 0.1, show: exIs("chirp", "multisine"),
+        check: (f1) => { const f2 = f().num("excitation.end_hz"); return Number.isFinite(f2) && f1 >= f2 ? "must be below the end frequency" : ""; } },
+      { path: "excitation.end_hz", label: "End frequency f₂", unit: "Hz", type: "number", min: 0, minExclusive: true, max: NYQ, value: 10, step: 0.5, show: exIs("chirp", "multisine"),
+        help: "below 0.4 × the decimation rate", check: (f2) => {
+          const f1 = f().num("excitation.start_hz"), dec = f().num("decimate_to_hz");
           if (Number.isFinite(f1) && f2 <= f1) return "must exceed the start frequency";
-          if (Number.isFinite(dec) && f2 >= 0.4 * dec) return `must stay below 0.4 × decimation rate = ${(0.4 * dec).toFixed(3).replace(/\.?0+$/, "")} Hz`;
+          if (Number.isFinite(dec) && f2 >= 0.4 * dec) return `must stay below 0.4 × decimation rate = ${+(0.4 * dec).toFixed(3)} Hz`;
           return "";
         } },
-      { path: "excitation.duration_s", label: "Record length N", unit: "s", type: "number", min: 2, max: 600, value: 20, step: 1 },
-      { path: "excitation.n_tones", label: "Tones", type: "int", min: 1, max: 200, value: 30, show: (v) => v["excitation.type"] === "multisine" },
-      { path: "excitation.bit_time_s", label: "PRBS bit time", unit: "s", type: "number", min: 0.002, max: 10, value: 0.05, show: (v) => v["excitation.type"] === "prbs" },
-      { path: "methods", label: "Estimators", type: "checks", value: ["ss", "narx", "hw", "tf"],
-        options: [["ss", "State space (N4SID)"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"], ["tf", "Transfer function"]], check: (v) => (v.length ? "" : "choose at least one estimator") },
-      { path: "validation", label: "Validation records", type: "checks", value: ["chirp", "steps"], options: [["chirp", "Chirp"], ["steps", "Steps"]] },
-      { path: "output", label: "Torque output", type: "select", value: "reconstructed", options: [["reconstructed", "Reconstructed (dyno + inertia)"], ["flange", "Flange sensor"]] },
-      { path: "ss_order", label: "State-space order", type: "int", min: 1, max: 8, value: 2 },
-      { path: "decimate_to_hz", label: "Decimate to", unit: "Hz", type: "number", min: 20, max: 1000, value: 50 },
-      { path: "filter_cutoff_hz", label: "Filter cutoff", unit: "Hz", type: "number", min: 0, minExclusive: true, max: 100, value: 15 },
+      { path: "excitation.duration_s", label: "Record length N", unit: "s", type: "number", min: 2, max: 600, value: 20, step: 1,
+        check: (d) => { const n = 1 + f().val("validation").length; return d * n > 600 ? `${n} records × ${d} s = ${d * n} s exceeds the 600 s run limit` : ""; } },
+      { path: "excitation.n_tones", label: "Tones", type: "int", min: 1, max: 200, value: 30, show: exIs("multisine") },
+      { path: "excitation.bit_time_s", label: "PRBS bit time", unit: "s", type: "number", min: 0.002, max: 10, value: 0.05, step: 0.01, show: exIs("prbs") },
+      { path: "excitation.seed", label: "Excitation seed", type: "int", min: 0, max: 2147483647, value: 0, show: exIs("multisine", "prbs") },
+      { path: "methods", label: "Model types", type: "checks", value: ["ss", "narx", "hw", "tf"], wide: true,
+        options: [["ss", "State space (N4SID)"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"], ["tf", "Transfer function"]], check: CHECK_AT_LEAST_ONE("model type") },
+      { path: "validation", label: "Held-out records", type: "checks", value: ["chirp", "steps"], options: [["chirp", "Down-chirp"], ["steps", "Steps"]] },
+      { path: "output", label: "Torque output", type: "select", value: "reconstructed", options: [["reconstructed", "Reconstructed (Eq. 17)"], ["flange", "Flange sensor"]] },
       { path: "filter_order", label: "Filter order", type: "int", min: 1, max: 8, value: 2 },
-      { path: "excitation.seed", label: "Excitation seed", type: "int", min: 0, max: 2147483647, value: 0 },
+      { path: "filter_cutoff_hz", label: "Filter cutoff", unit: "Hz", type: "number", min: 0, minExclusive: true, max: 100, value: 15 },
+      { path: "decimate_to_hz", label: "Decimate to", unit: "Hz", type: "number", min: 20, max: 1000, value: 100, step: 10 },
+      { path: "ss_order", label: "State-space order", type: "int", min: 1, max: 8, value: 2 },
+      { path: "noise.speed_noise_rpm", label: "Speed sensor noise", unit: "rpm", type: "number", min: 0, max: 100, value: 0, step: 0.1 },
       { path: "seed", label: "Noise seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 0 },
     ],
     build: (v) => {
-      const doc = nest(Object.fromEntries(Object.entries(v).filter(([, x]) => x !== null)));
-      return doc;
+      const x = { ...v };
+      if (x["excitation.type"] !== "multisine") { delete x["excitation.n_tones"]; }
+      if (x["excitation.type"] !== "prbs") delete x["excitation.bit_time_s"];
+      if (x["excitation.type"] === "chirp") delete x["excitation.seed"];
+      if (x["excitation.type"] === "prbs") { delete x["excitation.start_hz"]; delete x["excitation.end_hz"]; }
+      return nest(dropNull(x));
     },
-    preview: true,
+    preview: "chirp",
   },
   validate: {
     kind: "validation", title: "Validate",
-    intro: "Validates an identified model against a fresh bench run: free-run simulation (fit %) and k-step-ahead prediction, with residual tests.",
-    specs: [
+    intro: "Closed-loop validation (paper §5, Fig. 15): SS / NARX / HW models are identified at the operating point, then each replaces the engine in a torque PI loop that drives the throttle; its torque is compared with the bench engine's on the paper's reference sequences and your own steps.",
+    specs: (f) => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
-      { path: "model_id", label: "Model", type: "select", value: "", options: [["", "— choose an identified model —"]], check: (v) => (v ? "" : "choose a model") },
-      { path: "excitation.type", label: "Validation signal", type: "select", value: "multisine", options: [["multisine", "Multisine"], ["prbs", "PRBS"], ["chirp", "Chirp"], ["steps", "Steps"]] },
-      { path: "excitation.offset_deg", label: "Throttle offset", unit: "deg", type: "number", min: 0, max: 90, value: 8 },
-      { path: "excitation.amplitude_deg", label: "Amplitude", unit: "deg", type: "number", min: 0, max: 45, value: 2 },
-      { path: "duration_s", label: "Duration", unit: "s", type: "number", min: 0, minExclusive: true, max: 600, value: 30 },
-      { path: "horizon", label: "Prediction horizon k", unit: "samples", type: "int", min: 1, max: 10000, value: 10 },
-      { path: "seed", label: "Seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 1 },
+      { path: "throttle_deg", label: "Identification throttle", unit: "deg", type: "number", min: 1, max: 30, value: 5, step: 0.5 },
+      { path: "speed_rpm", label: "Speed", unit: "rpm", type: "number", min: 800, max: 3500, value: 2000, step: 50 },
+      { path: "methods", label: "Models", type: "checks", wide: true, value: ["ss", "narx", "hw"], options: [["ss", "State space"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"]], check: CHECK_AT_LEAST_ONE("model") },
+      { path: "sequences", label: "Reference sequences", type: "checks", value: ["full_range", "60_74_nm", "63_64_nm"], wide: true,
+        options: [["full_range", "Full range"], ["60_74_nm", "60 → 74 Nm"], ["63_64_nm", "63 → 64 Nm"]],
+        check: (v) => (v.length || f().val("user_steps").length ? "" : "choose a sequence or add user steps") },
+      { path: "kp_deg_per_nm", label: "PI gain Kp", unit: "deg/Nm", type: "number", min: 0, max: 10, value: 0.01, step: 0.001 },
+      { path: "ki_deg_per_nm_s", label: "PI gain Ki", unit: "deg/(Nm·s)", type: "number", min: 0, minExclusive: true, max: 100, value: 0.5, step: 0.05 },
+      { path: "noise.speed_noise_rpm", label: "Speed sensor noise", unit: "rpm", type: "number", min: 0, max: 100, value: 0, step: 0.1 },
+      { path: "seed", label: "Noise seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 0 },
+      { path: "user_steps", label: "User torque steps", type: "pairs", wide: true, value: [], empty: "optional: (time after pre-roll, torque reference) pairs, each held to the next",
+        columns: [{ label: "Time", unit: "s", min: 0, max: 86400, step: 0.5 }, { label: "Torque", unit: "Nm", min: 0, max: 200, step: 1 }] },
     ],
     build: (v) => nest(v),
-    models: true,
   },
   cruise: {
     kind: "cruise", title: "Cruise",
-    intro: "Speed (cruise) control of the engine with the dyno as the road load: PID with gain scheduling and an optional disturbance observer, under load steps.",
-    specs: [
+    intro: "Cruise control (paper §6–7): the dyno applies a load torque while the throttle holds the speed. PIDs are tuned per scheduling point on identified SS models (Ms bound), blended by throttle (gain scheduling), optionally with a disturbance observer (DOB) that cancels the load.",
+    specs: (f) => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
-      { path: "duration_s", label: "Duration", unit: "s", type: "number", min: 0, minExclusive: true, max: 600, value: 30 },
-      { path: "target_speed_rpm", label: "Target speed", unit: "rpm", type: "number", min: 500, max: 7000, value: 2500, step: 50 },
-      { path: "controller", label: "Controller", type: "select", value: "gain_schedule", options: [["pid", "PID (fixed gains)"], ["gain_schedule", "Gain-scheduled PID"]] },
-      { path: "disturbance_observer", label: "Disturbance observer", type: "select", value: "on", options: [["on", "On"], ["off", "Off"]] },
-      { path: "load.initial_nm", label: "Initial road load", unit: "Nm", type: "number", min: -300, max: 300, value: 20 },
-      { path: "load.step_nm", label: "Load step", unit: "Nm", type: "number", min: -300, max: 300, value: 30 },
-      { path: "load.step_time_s", label: "Load step time", unit: "s", type: "number", min: 0, max: 600, value: 10 },
-      { path: "seed", label: "Seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 0 },
+      { path: "speed_rpm", label: "Speed reference", unit: "rpm", type: "number", min: 800, max: 3500, value: 2000, step: 50 },
+      { path: "duration_s", label: "Duration", unit: "s", type: "number", min: 0, minExclusive: true, max: 600, value: 30, step: 1 },
+      { path: "load.type", label: "Load profile", type: "select", value: "paper_up",
+        options: [["paper_up", "Paper ramp up (10 → 70 Nm)"], ["paper_down", "Paper ramp down (70 → 10 Nm)"], ["ramp", "Ramp (custom)"], ["steps", "Steps"], ["sine", "Sine"], ["table", "Table (time, torque)"]] },
+      { path: "load.start_nm", label: "Ramp start load", unit: "Nm", type: "number", min: -300, max: 300, value: 10, show: loadIs("ramp") },
+      { path: "load.end_nm", label: "Ramp end load", unit: "Nm", type: "number", min: -300, max: 300, value: 70, show: loadIs("ramp") },
+      { path: "load.start_s", label: "Start time", unit: "s", type: "number", min: 0, max: 86400, value: 2, show: loadIs("ramp", "sine") },
+      { path: "load.end_s", label: "Ramp end time", unit: "s", type: "number", min: 0, max: 86400, value: 12, show: loadIs("ramp"),
+        check: (v) => { const s = f().num("load.start_s"); return Number.isFinite(s) && v <= s ? "must be later than the start time" : ""; } },
+      { path: "load.initial_nm", label: "Initial load", unit: "Nm", type: "number", min: -300, max: 300, value: 20, show: loadIs("steps") },
+      { path: "load.offset_nm", label: "Sine offset", unit: "Nm", type: "number", min: -300, max: 300, value: 40, show: loadIs("sine") },
+      { path: "load.amplitude_nm", label: "Sine amplitude", unit: "Nm", type: "number", min: 0, max: 150, value: 10, show: loadIs("sine") },
+      { path: "load.frequency_hz", label: "Sine frequency", unit: "Hz", type: "number", min: 0, minExclusive: true, max: NYQ, value: 0.2, step: 0.05, show: loadIs("sine") },
+      { path: "load.steps", label: "Load steps", type: "pairs", wide: true, value: [[5, 40], [15, 60]], show: loadIs("steps"), minRows: 1,
+        columns: [{ label: "Time", unit: "s", min: 0, max: 86400, step: 0.5 }, { label: "Load", unit: "Nm", min: -300, max: 300, step: 1 }] },
+      { path: "load.points", label: "Load table (linear between points)", type: "pairs", wide: true, value: [[0, 20], [5, 20], [10, 60], [20, 60], [25, 30]], show: loadIs("table"), minRows: 1,
+        columns: [{ label: "Time", unit: "s", min: 0, max: 86400, step: 0.5 }, { label: "Load", unit: "Nm", min: -300, max: 300, step: 1 }] },
+      { path: "controllers", label: "Controllers", type: "checks", wide: true, value: ["fixed_pid", "gain_scheduled", "gain_scheduled_dob"],
+        options: Object.entries(CONTROLLER_NAMES), check: CHECK_AT_LEAST_ONE("controller") },
+      { path: "dob.q_cutoff_hz", label: "DOB Q-filter cutoff", unit: "Hz", type: "number", min: 0, minExclusive: true, max: 100, value: 5, step: 0.5 },
+      { path: "dob.q_order", label: "DOB Q-filter order", type: "int", min: 1, max: 8, value: "", optional: true, placeholder: "automatic", help: "blank = the model's relative degree" },
+      { path: "dob.model", label: "DOB model", type: "select", value: "scheduled", options: [["scheduled", "Scheduled (one per point)"], ["single", "Single (5 deg, paper)"]] },
+      { path: "ms_max", label: "Sensitivity bound Ms,max", type: "number", min: 1.05, max: 4, value: 1.5, step: 0.05 },
+      { path: "schedule_throttle_deg", label: "Scheduling points", unit: "deg", type: "text", value: "3, 5, 10", help: "1–6 increasing throttles, 1–30 deg",
+        check: (t) => {
+          const v = parseList(t);
+          if (!v.length || v.length > 6) return "give 1 to 6 throttles";
+          if (v.some((x) => !Number.isFinite(x) || x < 1 || x > 30)) return "each throttle must be between 1 and 30 deg";
+          return v.some((x, i) => i && x <= v[i - 1]) ? "throttles must increase strictly" : "";
+        } },
+      { path: "band_rpm", label: "Recovery band", unit: "rpm", type: "number", min: 0, minExclusive: true, max: 500, value: 5 },
+      { path: "noise.speed_noise_rpm", label: "Speed sensor noise", unit: "rpm", type: "number", min: 0, max: 100, value: 0, step: 0.1 },
+      { path: "seed", label: "Noise seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 0 },
     ],
-    build: (v) => ({ ...nest(v), disturbance_observer: v.disturbance_observer === "on" }),
+    build: (v) => {
+      const doc = { label: v.label, seed: v.seed, speed_rpm: v.speed_rpm, duration_s: v.duration_s, controllers: v.controllers, ms_max: v.ms_max, band_rpm: v.band_rpm,
+        schedule_throttle_deg: parseList(v.schedule_throttle_deg), noise: { speed_noise_rpm: v["noise.speed_noise_rpm"] },
+        dob: dropNull({ q_cutoff_hz: v["dob.q_cutoff_hz"], q_order: v["dob.q_order"], model: v["dob.model"] }), load: cruiseLoad(v) };
+      return doc;
+    },
+    preview: "load",
   },
   paper: {
     kind: "paper", title: "Paper",
-    intro: "Reproduces the paper's studies end to end (identification, validation, torque loop, cruise) and reports their figures of merit.",
-    specs: [
+    intro: "Reproduces the paper end to end with its settings: identification at 5 deg / 2000 rpm (SS, NARX, HW, TF), closed-loop validation on the three torque sequences, cruise-controller design and the 10 → 70 / 70 → 10 Nm load ramps with all four controllers. Our numbers are shown beside the paper's published ones.",
+    specs: () => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
-      { path: "study", label: "Study", type: "select", value: "all", options: [["all", "All studies"], ["identification", "Identification (Sec. 4)"], ["validation", "Validation"], ["torque_loop", "Torque loop"], ["cruise", "Cruise control"]] },
       { path: "seed", label: "Seed", type: "int", min: 0, max: 2 ** 53 - 1, value: 0 },
     ],
     build: (v) => nest(v),
   },
 };
 
-export async function renderKind(root, page) {
+function cruiseLoad(v) {
+  const t = v["load.type"];
+  if (t === "paper_up") return { ...PAPER_RAMPS.ramp_up };
+  if (t === "paper_down") return { ...PAPER_RAMPS.ramp_down };
+  if (t === "ramp") return { type: "ramp", start_nm: v["load.start_nm"], end_nm: v["load.end_nm"], start_s: v["load.start_s"], end_s: v["load.end_s"] };
+  if (t === "steps") return { type: "steps", initial_nm: v["load.initial_nm"], steps: v["load.steps"] };
+  if (t === "sine") return { type: "sine", offset_nm: v["load.offset_nm"], amplitude_nm: v["load.amplitude_nm"], frequency_hz: v["load.frequency_hz"], start_s: v["load.start_s"] };
+  return { type: "table", points: v["load.points"] };
+}
+
+export async function renderKind(root, page, query = new URLSearchParams()) {
   const p = PAGES[page];
   const meta = await api.meta();
   const available = meta.run_kinds.includes(p.kind);
-  window.kindView = { page, kind: p.kind, available };
-  const form = buildForm(p.specs, { onChange: () => p.preview && drawPreview() });
+  const view = (window.kindView = { page, kind: p.kind, available, runId: null, status: null });
+  let form = null;
+  const f = () => ({ num: (k) => { const w = form?.byPath.get(k); return w && !w.hidden ? Number(w._input.value) : NaN; }, val: (k) => (form ? form.values()[k] : []) });
+  form = buildForm(p.specs(f), { onChange: () => drawPreview() });
+  for (const w of form.fields) if (w._spec.wide) w.classList.add("wide");
   const msg = el("div", { class: "form-error", role: "alert" });
-  const action = available
-    ? el("button", { class: "btn primary", type: "submit", id: "kind-run", text: `Run ${p.kind}` })
+  const runBtn = available ? el("button", { class: "btn primary", type: "submit", id: "kind-run", text: `Run ${p.kind}` }) : null;
+  const action = available ? runBtn
     : el("div", { class: "notice", id: "kind-unavailable", role: "status" },
       el("strong", { text: "Not available on this server yet. " }),
       `This server (v${meta.version}) does not offer the "${p.kind}" run kind; it offers: ${meta.run_kinds.join(", ")}. The form is shown so you can prepare the run; nothing is submitted.`);
   const formEl = el("form", { class: "panel kind-form", novalidate: true },
     el("h2", { text: "Configuration" }), form.node, form.formError, msg, el("div", { class: "btn-row" }, action));
-  const previewBox = el("div", { class: "chart", id: "chirp-preview" });
+  const previewBox = el("div", { class: "chart", id: p.preview === "load" ? "load-preview" : "chirp-preview" });
+  const previewNote = el("p", { class: "muted small" });
+  const recent = el("div", { id: "kind-recent" });
+  // progress + results
+  const prog = progressBar();
+  prog.node.id = "kind-progress";
+  const cancelBtn = el("button", { class: "btn danger", type: "button", id: "kind-cancel", text: "Cancel run" });
+  const runInfo = el("div", { class: "run-info", id: "kind-run-info" });
+  const progressPanel = el("section", { class: "panel", id: "kind-progress-panel", hidden: true },
+    el("div", { class: "progress-head" }, el("h2", { text: "Run" }), runInfo, el("div", { class: "btn-row" }, cancelBtn)), prog.node);
   const results = el("div", { id: "kind-results" });
+
+  const previewTitle = p.preview === "load" ? "Load profile preview" : "Excitation preview (Eq. 18)";
   root.append(el("div", { class: "page-head" }, el("h1", { text: p.title }), el("span", { class: `badge ${available ? "st-succeeded" : "st-queued"}`, text: available ? "available" : "not available yet" })),
     el("p", { class: "intro", text: p.intro }),
     el("div", { class: "kind-layout" }, formEl,
       el("div", { class: "kind-side" },
-        p.preview ? el("section", { class: "panel" }, el("h2", { text: "Excitation preview (Eq. 18)" }), previewBox,
-          el("p", { class: "muted small", text: "u(t) = A·cos(ω₁t + (ω₂−ω₁)t²/(2N)) + offset, ω = 2πf, computed in the browser." })) : null,
-        el("section", { class: "panel" }, el("h2", { text: `Recent ${p.kind} runs` }), results))));
+        p.preview ? el("section", { class: "panel" }, el("h2", { text: previewTitle }), previewBox, previewNote) : null,
+        el("section", { class: "panel" }, el("h2", { text: `Recent ${p.kind} runs` }), recent))),
+    progressPanel, results);
 
   async function drawPreview() {
     if (!p.preview) return;
     const v = form.values();
-    const off = v.throttle_deg;
-    // automatic amplitude: about ±12 Nm from the static gain (≈13 Nm/deg at 3-5 deg, ≈5 Nm/deg at 10 deg)
-    const gain = off <= 5 ? 13 : off >= 10 ? 5 : 13 - (8 * (off - 5)) / 5;
-    const auto = v["excitation.amplitude_deg"] === null;
-    const prm = { amplitude_deg: auto ? Math.min(10, 12 / gain) : v["excitation.amplitude_deg"], offset_deg: off, start_hz: v["excitation.start_hz"], end_hz: v["excitation.end_hz"], duration_s: v["excitation.duration_s"] };
-    if (v["excitation.type"] !== "chirp") { previewBox.hidden = true; return; }
-    previewBox.hidden = false;
-    const ok = Object.values(prm).every(Number.isFinite) && prm.duration_s > 0 && prm.duration_s <= 600 && prm.end_hz > 0 && prm.end_hz <= NYQ && prm.start_hz > 0;
     await loadPlotly();
+    if (p.preview === "load") {
+      const fine = form.visible().every((w) => !w._spec.check || !w._spec.check(v[w._spec.path]));
+      let t = [], y = [];
+      const dur = Number.isFinite(v.duration_s) && v.duration_s > 0 ? Math.min(v.duration_s, 600) : 30;
+      try {
+        const load = cruiseLoad(v);
+        const ok = fine && Object.values(load).every((x) => typeof x === "string" || Array.isArray(x) ? true : Number.isFinite(x)) && (!load.points || load.points.length) ;
+        if (ok) { t = Array.from({ length: 601 }, (_, k) => (dur * k) / 600); y = loadSignal(load, t); }
+      } catch { /* incomplete form: no preview */ }
+      await plotChannels(previewBox, { title: "Dyno load torque", yTitle: "load torque [Nm]", series: [{ name: "load torque [Nm]", x: t, y, unit: "Nm" }] });
+      previewNote.textContent = "Torque the dyno absorbs (positive brakes the engine), computed in the browser from the form.";
+      view.previewPoints = t.length;
+      return;
+    }
+    const off = v.throttle_deg;
+    // automatic amplitude ≈ ±12 Nm of torque from the static gain (≈13.7 Nm/deg at 3–5 deg, ≈5 Nm/deg at 10 deg), 0.3–3 deg
+    const gain = off <= 5 ? 13.7 : off >= 10 ? 5 : 13.7 - (8.7 * (off - 5)) / 5;
+    const auto = v["excitation.amplitude_deg"] === null;
+    const prm = { amplitude_deg: auto ? Math.min(3, Math.max(0.3, 12 / gain)) : v["excitation.amplitude_deg"], offset_deg: off, start_hz: v["excitation.start_hz"], end_hz: v["excitation.end_hz"], duration_s: v["excitation.duration_s"] };
+    if (v["excitation.type"] !== "chirp") {
+      await plotChannels(previewBox, { title: `${v["excitation.type"] === "prbs" ? "PRBS" : "Multisine"} excitation`, yTitle: "throttle [deg]", series: [] });
+      previewNote.textContent = "The multisine and PRBS signals are generated on the server from the seed; the preview draws the chirp (Eq. 18) only.";
+      view.previewPoints = 0;
+      return;
+    }
+    const ok = Object.values(prm).every(Number.isFinite) && prm.duration_s >= 2 && prm.duration_s <= 600 && prm.end_hz > prm.start_hz && prm.end_hz <= NYQ && prm.start_hz > 0;
     const { t, u } = ok ? chirp(prm) : { t: [], u: [] };
-    await plotChannels(previewBox, { title: "Chirp throttle excitation", yTitle: "throttle [deg]", series: [{ name: auto ? "u(t) [deg], A automatic (approx.)" : "u(t) [deg]", x: t, y: u, unit: "deg" }] });
-    window.kindView.previewPoints = t.length;
+    await plotChannels(previewBox, { title: "Chirp throttle excitation (estimation record)", yTitle: "throttle [deg]", series: [{ name: auto ? `u(t), A ≈ ${fmt(prm.amplitude_deg, 2)} deg (automatic, approx.)` : "u(t)", x: t, y: u, unit: "deg" }] });
+    previewNote.textContent = "u(t) = A·cos(ω₁t + (ω₂−ω₁)t²/(2N)) + offset, ω = 2πf, computed in the browser. The held-out chirp sweeps the same band downwards.";
+    view.previewPoints = t.length;
   }
   drawPreview();
 
-  if (p.models) {
-    try {
-      const models = await api.listModels({ limit: 100 });
-      const sel = form.byPath.get("model_id")._input;
-      for (const m of models.items) sel.append(el("option", { value: m.id, text: `${m.name} · ${m.id.slice(0, 8)} · ${fmtDate(m.created_at)}` }));
-      if (!models.items.length) sel.append(el("option", { value: "", disabled: true, text: "(no identified models yet)" }));
-    } catch { /* listed as empty */ }
+  // ---- running ----
+  let disposed = false, pollTimer = null;
+  async function track(id) {
+    view.runId = id;
+    progressPanel.hidden = false;
+    results.replaceChildren();
+    if (runBtn) runBtn.disabled = true;
+    cancelBtn.hidden = false;
+    cancelBtn.disabled = false;
+    const started = Date.now();
+    const tick = async () => {
+      if (disposed) return;
+      let r;
+      try { r = await api.getRun(id); } catch (e) { runInfo.replaceChildren(el("span", { class: "form-error", text: humanize(e) })); if (runBtn) runBtn.disabled = false; return; }
+      view.status = r.status;
+      setStatus({ run: id.slice(0, 8), status: r.status });
+      runInfo.replaceChildren(el("a", { href: `#/runs/${id}`, text: r.label || id.slice(0, 8) }), " ", statusBadge(r.status),
+        el("span", { class: "muted", text: ACTIVE.includes(r.status) ? ` · ${((Date.now() - started) / 1000).toFixed(1)} s` : r.wall_duration_s != null ? ` · ${fmt(r.wall_duration_s, 2)} s wall time` : "" }));
+      if (ACTIVE.includes(r.status)) {
+        prog.set(r.progress, `${(100 * (r.progress || 0)).toFixed(0)} % ${r.status === "queued" ? "queued" : r.progress_message || ""}`);
+        pollTimer = setTimeout(tick, 400);
+        return;
+      }
+      prog.set(r.status === "succeeded" ? 1 : r.progress, `${r.status}${r.reason ? ` · ${r.reason}` : ""}`);
+      cancelBtn.hidden = true;
+      if (runBtn) runBtn.disabled = false;
+      await renderStudy(results, r);
+      if (r.status === "succeeded" && !disposed) listRecent();
+    };
+    await tick();
   }
+  cancelBtn.addEventListener("click", async () => {
+    if (!view.runId) return;
+    cancelBtn.disabled = true;
+    try { await api.cancelRun(view.runId); toast("Cancelling…"); } catch (e) { toast(humanize(e), "bad"); cancelBtn.disabled = false; }
+  });
 
   formEl.addEventListener("submit", async (e) => {
     e.preventDefault();
-    if (!available) return;
+    if (!available || (runBtn && runBtn.disabled)) return;
     msg.textContent = "";
     if (!form.validate()) return;
+    let created;
     try {
-      const created = await api.createRun({ kind: p.kind, ...p.build(form.values()) });
-      location.hash = `#/runs/${created.id}`;
-    } catch (err) { if (err.field) form.showApiError(err); else msg.textContent = humanize(err); }
+      created = await api.createRun({ kind: p.kind, ...p.build(form.values()) });
+    } catch (err) {
+      if (err.field) form.showApiError(err); else msg.textContent = humanize(err);
+      return;
+    }
+    history.replaceState(null, "", `#/${page}?run=${created.id}`);
+    track(created.id);
   });
 
-  try {
-    const list = await api.listRuns({ kind: p.kind, limit: 10, sort: "-created_at" });
-    results.append(list.items.length
-      ? el("ul", { class: "run-list" }, list.items.map((r) => el("li", {}, el("a", { href: `#/runs/${r.id}`, text: r.label || r.id.slice(0, 8) }), " ", statusBadge(r.status), el("span", { class: "muted", text: ` ${fmtDate(r.created_at)}` }))))
-      : el("p", { class: "muted", text: available ? "No runs yet." : "No runs of this kind (the server cannot run them yet)." }));
-  } catch (e) {
-    results.append(el("p", { class: "muted", text: available ? humanize(e) : "No runs of this kind (the server cannot run them yet)." }));
+  async function listRecent() {
+    try {
+      const list = await api.listRuns({ kind: p.kind, limit: 8, sort: "-created_at" });
+      recent.replaceChildren(list.items.length
+        ? el("ul", { class: "run-list" }, list.items.map((r) => el("li", {}, el("a", { href: `#/${page}?run=${r.id}`, text: r.label || r.id.slice(0, 8), title: "Show the results on this page" }), " ", statusBadge(r.status),
+          el("span", { class: "muted", text: ` ${fmtDate(r.created_at)}` }), " ", el("a", { class: "small", href: `#/runs/${r.id}`, text: "run view" }))))
+        : el("p", { class: "muted", text: available ? "No runs yet." : "No runs of this kind (the server cannot run them yet)." }));
+    } catch (e) {
+      recent.replaceChildren(el("p", { class: "muted", text: available ? humanize(e) : "No runs of this kind (the server cannot run them yet)." }));
+    }
   }
-  return null;
+  listRecent();
+  const shown = query.get("run");
+  if (shown) track(shown);
+  return () => { disposed = true; clearTimeout(pollTimer); };
 }

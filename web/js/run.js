@@ -3,6 +3,7 @@ import { api, openStream } from "./api.js";
 import { el, fmt, fmtDate, statusBadge, progressBar, table, humanize, toast } from "./ui.js";
 import { plotChannels, loadPlotly, niceName, units, StripChart } from "./charts.js";
 import { setStatus } from "./app.js";
+import { STUDY_KINDS, renderStudy } from "./studies.js";
 
 const ACTIVE = ["queued", "running"];
 export const RUN_PLOTS = [
@@ -96,7 +97,10 @@ export async function renderRun(root, id) {
       ["Samples", r.n_samples], ["Seed", r.seed], ["Code", r.code_version], ["Rerun of", r.rerun_of ? el("a", { href: `#/runs/${r.rerun_of}`, text: r.rerun_of.slice(0, 8) }) : "—"],
     ].flatMap(([k, v]) => [el("span", { class: "k", text: k }), el("span", { class: "v" }, v)]));
     const sum = Object.entries(r.summary || {});
-    summaryBox.replaceChildren(sum.length
+    const study = STUDY_KINDS.includes(r.kind);
+    summaryBox.replaceChildren(sum.length && study
+      ? table(["Quantity", "Value", "Unit"], studyHeadline(r).map(([k, v, u]) => [k, v, u]), { cls: "summary" })
+      : sum.length
       ? table(["Quantity", "Value", "Unit"], flatten(r.summary).map(([k, v]) => [k.replace(/_(rpm|nm|s|deg|a|v|kpa|hz|pct)$/i, "").replace(/[_.]/g, " "), typeof v === "number" ? (Number.isInteger(v) ? String(v) : fmt(v, 2)) : typeof v === "string" ? v : JSON.stringify(v), unitOf(k)]), { cls: "summary" })
       : el("p", { class: "muted", text: active ? "The summary appears when the run finishes." : "No summary." }));
     const evs = (r.events || []).filter((e) => e.kind !== "command" || (r.events || []).length < 200);
@@ -104,7 +108,7 @@ export async function renderRun(root, id) {
       ? el("div", { class: "scroll" }, table(["Time [s]", "Event", "Message"], evs.map((e) => [fmt(e.time_s, 3), el("span", { class: `ev ev-${e.kind}`, text: e.kind }), e.message || ""])))
       : el("p", { class: "muted", text: "No events." }));
     modelsBox.replaceChildren(...(r.models && r.models.length ? [el("h2", { text: "Models" }),
-      table(["Name", "Created", "Id"], r.models.map((m) => [m.name, fmtDate(m.created_at), el("code", { text: m.id.slice(0, 8) })]))] : []));
+      table(["Name", "Created", "Id"], r.models.map((m) => [m.name, fmtDate(m.created_at), el("code", { title: m.id, text: m.id.length > 12 ? `${m.id.slice(0, 8)}…${m.id.slice(m.id.lastIndexOf("-"))}` : m.id.slice(0, 8) })]))] : []));
     setStatus({ run: id.slice(0, 8), status: r.status });
   }
 
@@ -124,6 +128,26 @@ export async function renderRun(root, id) {
 
   paint(run);
   stats.loaded = true;
+  if (STUDY_KINDS.includes(run.kind)) {
+    // study runs: progress by polling, then the same result panels as the kind pages
+    const sigPanel = plots.closest("section");
+    sigPanel.querySelector("h2").textContent = "Results";
+    const results = el("div", { id: "run-results" });
+    plots.replaceWith(results);
+    live.remove();
+    const poll = async () => {
+      if (disposed) return;
+      let r;
+      try { r = await api.getRun(id); } catch (e) { msg.textContent = humanize(e); return; }
+      if (ACTIVE.includes(r.status)) { paint(r); pollTimer = setTimeout(poll, 500); return; }
+      paint(r);
+      await renderStudy(results, r);
+      stats.plotted = true;
+    };
+    if (ACTIVE.includes(run.status)) { results.append(el("p", { class: "muted", text: "The results appear when the run finishes." })); pollTimer = setTimeout(poll, 500); }
+    else { await renderStudy(results, run); stats.plotted = true; }
+    return () => { disposed = true; clearTimeout(pollTimer); };
+  }
   if (ACTIVE.includes(run.status)) {
     // stream: progress + a live preview of speed and torque
     live.hidden = false;
@@ -165,6 +189,25 @@ export async function renderRun(root, id) {
     plots.append(el("p", { class: "muted", text: "This run has no stored signals." }));
   }
   return () => { disposed = true; if (stream) stream.close(); clearInterval(flushTimer); clearInterval(pollTimer); };
+}
+
+/** The few headline numbers of a study run's summary (the full results are rendered below). */
+function studyHeadline(r) {
+  const s = r.summary || {};
+  const out = [];
+  if (r.kind === "identification") {
+    out.push(["Excitation amplitude", fmt(s.amplitude_deg, 3), "deg"], ["Reconstruction RMS (filtered)", fmt(s.reconstruction?.filtered_rms_nm, 3), "Nm"]);
+    for (const [m, e] of Object.entries(s.methods || {})) out.push([`${m.toUpperCase()} fit, held-out chirp`, fmt(e.fit_percent_chirp, 2), "%"]);
+    out.push(["Elapsed", fmt(s.elapsed_s, 2), "s"]);
+  } else if (r.kind === "validation") {
+    for (const [q, per] of Object.entries(s.rmse || {})) for (const [m, e] of Object.entries(per)) out.push([`RMSE ${q} ${m.toUpperCase()}`, fmt(e.rmse_nm, 4) + (e.diverged ? " (diverged)" : e.oscillating ? " (oscillating)" : ""), "Nm"]);
+  } else if (r.kind === "cruise") {
+    for (const [c, e] of Object.entries(s.metrics || {})) out.push([`${c}: max deviation / RMSE`, `${fmt(e.max_deviation_rpm, 2)} / ${fmt(e.rmse_rpm, 2)}`, "rpm"]);
+  } else if (r.kind === "paper") {
+    out.push(["Elapsed", fmt(s.elapsed_s, 2), "s"]);
+    for (const [m, e] of Object.entries(s.identification || {})) out.push([`${m.toUpperCase()} fit, held-out chirp`, fmt(e.fit_percent, 2), "%"]);
+  }
+  return out;
 }
 
 function unitOf(key) {

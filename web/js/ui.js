@@ -63,12 +63,14 @@ export function field(spec) {
   } else if (spec.type === "checks") {
     input = el("div", { id, class: "checks", role: "group", tabindex: -1 },
       spec.options.map(([v, l]) => el("label", { class: "chip" }, el("input", { type: "checkbox", value: v, checked: (spec.value || []).includes(v) }), ` ${l ?? v}`)));
+  } else if (spec.type === "pairs") {
+    input = pairsWidget(id, spec);
   } else if (spec.type === "text") {
     input = el("input", { id, name: spec.path, type: "text", value: spec.value ?? "", maxlength: spec.maxLength, placeholder: spec.placeholder });
   } else {
     input = el("input", {
       id, name: spec.path, type: "number", inputmode: "decimal", value: spec.value,
-      step: spec.step ?? (spec.type === "int" ? 1 : "any"), min: spec.min, max: spec.max,
+      step: spec.step ?? (spec.type === "int" ? 1 : "any"), min: spec.min, max: spec.max, placeholder: spec.placeholder,
     });
   }
   const label = el(spec.type === "checks" ? "span" : "label", { for: spec.type === "checks" ? undefined : id, class: "flabel" }, spec.label, spec.unit ? el("span", { class: "unit", text: ` [${spec.unit}]` }) : null);
@@ -83,6 +85,28 @@ export function field(spec) {
   input.addEventListener("input", () => validateField(wrap));
   input.addEventListener("change", () => validateField(wrap));
   return wrap;
+}
+
+/** An editable (x, y) table: rows of two number inputs, add / remove rows. `spec.columns` = [{label, unit, min, max, step}, ...]. */
+function pairsWidget(id, spec) {
+  const body = el("tbody");
+  const box = el("div", { id, class: "pairs", role: "group", tabindex: -1 });
+  const head = el("thead", {}, el("tr", {}, spec.columns.map((c) => el("th", { text: `${c.label}${c.unit ? ` [${c.unit}]` : ""}` })), el("th", { text: "" })));
+  const addRow = (pair = ["", ""]) => {
+    const cells = spec.columns.map((c, k) => el("input", { type: "number", inputmode: "decimal", step: c.step ?? "any", min: c.min, max: c.max, value: pair[k], "aria-label": `${c.label} [${c.unit || ""}] row` }));
+    const del = el("button", { type: "button", class: "icon-btn pair-del", title: "Remove row", "aria-label": "Remove row", text: "✕" });
+    const tr = el("tr", {}, cells.map((c) => el("td", {}, c)), el("td", {}, del));
+    del.addEventListener("click", () => { tr.remove(); box.dispatchEvent(new Event("input", { bubbles: true })); });
+    body.append(tr);
+    return tr;
+  };
+  const add = el("button", { type: "button", class: "btn small pair-add", text: "+ Add row" });
+  add.addEventListener("click", () => { const tr = addRow(); tr.querySelector("input").focus(); box.dispatchEvent(new Event("input", { bubbles: true })); });
+  for (const p of spec.value || []) addRow(p);
+  box.append(el("table", { class: "tbl pairs-tbl" }, head, body), el("div", { class: "btn-row" }, add, spec.empty ? el("span", { class: "muted small", text: spec.empty }) : null));
+  box.rows = () => Array.from(body.querySelectorAll("tr")).map((tr) => Array.from(tr.querySelectorAll("input")));
+  box.setRows = (pairs) => { body.replaceChildren(); for (const p of pairs) addRow(p); };
+  return box;
 }
 
 function rangeText(s) {
@@ -102,6 +126,7 @@ export function fieldValue(wrap) {
   const s = wrap._spec;
   const raw = wrap._input.value;
   if (s.type === "checks") return Array.from(wrap._input.querySelectorAll("input:checked")).map((c) => c.value);
+  if (s.type === "pairs") return wrap._input.rows().map((r) => r.map((c) => (String(c.value).trim() === "" ? NaN : Number(c.value))));
   if (s.type === "select") return s.numeric ? Number(raw) : raw;
   if (s.optional && String(raw).trim() === "") return null;
   if (s.type === "text") return raw;
@@ -123,6 +148,19 @@ export function validateField(wrap) {
       const high = spec.max !== undefined && (spec.maxExclusive ? v >= spec.max : v > spec.max);
       if (low || high) msg = `${v}${s.unit ? " " + s.unit : ""} is out of range: ${rangeText(spec)}`;
     }
+  }
+  if (s.type === "pairs") {
+    wrap._input.querySelectorAll("input.cell-invalid").forEach((c) => c.classList.remove("cell-invalid"));
+    const rows = wrap._input.rows();
+    for (let r = 0; r < rows.length && !msg; r++) {
+      for (let c = 0; c < 2 && !msg; c++) {
+        const col = s.columns[c], raw = rows[r][c].value, v = Number(raw);
+        if (String(raw).trim() === "" || !Number.isFinite(v)) msg = `row ${r + 1}: ${col.label} — enter a number`;
+        else if ((col.min !== undefined && v < col.min) || (col.max !== undefined && v > col.max)) msg = `row ${r + 1}: ${col.label} ${v} ${col.unit || ""} is out of range: must be between ${col.min} and ${col.max} ${col.unit || ""}`.replace(/ +/g, " ").trim();
+        if (msg) rows[r][c].classList.add("cell-invalid");
+      }
+    }
+    if (!msg && s.minRows && rows.length < s.minRows) msg = `add at least ${s.minRows} row${s.minRows > 1 ? "s" : ""}`;
   }
   if (!msg && s.check) msg = s.check(fieldValue(wrap)) || "";
   setFieldError(wrap, msg);
@@ -178,8 +216,27 @@ export function buildForm(specs, { onChange } = {}) {
     showApiError(err, prefix = "") {
       let path = err.field || "";
       if (prefix && path.startsWith(prefix)) path = path.slice(prefix.length);
-      const target = locate(path, err.message, byPath, api.visible());
+      let target = locate(path, err.message, byPath, api.visible());
+      if (!target && (!path || path === "<root>") && err.message) {
+        // a model-level error ("excitation.end_hz must exceed ...") names its field in the message
+        const named = api.visible().map((f) => f._spec.path).filter((p) => err.message.includes(p)).sort((a, b) => b.length - a.length);
+        if (named.length) target = byPath.get(named[0]);
+      }
       const text = humanize(err);
+      if (target && target._spec.type === "pairs") {
+        const rest = path.slice(target._spec.path.length + 1).split(".").map(Number);
+        const row = target._input.rows()[rest[0]];
+        target._input.querySelectorAll("input.cell-invalid").forEach((c) => c.classList.remove("cell-invalid"));
+        if (row && Number.isInteger(rest[0])) {
+          const cell = row[Number.isInteger(rest[1]) ? rest[1] : 0];
+          cell.classList.add("cell-invalid");
+          const col = Number.isInteger(rest[1]) ? target._spec.columns[rest[1]] : null;
+          setFieldError(target, `row ${rest[0] + 1}${col ? `, ${col.label}${col.unit ? ` [${col.unit}]` : ""}` : ""}: ${text}`);
+          cell.focus();
+          formError.textContent = "";
+          return target;
+        }
+      }
       if (target) {
         setFieldError(target, text);
         target._input.focus();

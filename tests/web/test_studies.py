@@ -1,0 +1,187 @@
+"""Study pages end to end against the real server: identify, validate, cruise (with and without DOB), paper.
+
+Each test fills the page's form, runs it, waits for the progress to finish and checks that our
+numbers and plots are rendered (and, where the paper publishes figures, shown beside them).
+"""
+
+from __future__ import annotations
+
+import re
+
+from playwright.sync_api import expect
+
+RUN_TIMEOUT_MS = 90_000
+TIMEOUT_MS = 20_000
+NUM = re.compile(r"^-?\d+(\.\d+)?$")
+
+
+def shot(page, screenshots, name: str) -> None:
+    page.screenshot(path=str(screenshots / f"{name}.png"), full_page=True)
+
+
+def wait_results(page) -> str:
+    page.wait_for_function(
+        "window.kindView && window.kindView.status === 'succeeded' && window.studyView && window.studyView.rendered"
+        " && window.studyView.id === window.kindView.runId",
+        timeout=RUN_TIMEOUT_MS,
+    )
+    return page.evaluate("window.kindView.runId")
+
+
+def n_traces(page, element_id: str) -> int:
+    return page.evaluate(f"(document.getElementById({element_id!r}).data || []).length")
+
+
+def fill(page, path: str, value: str) -> None:
+    page.fill(f"[data-field='{path}'] input", value)
+
+
+def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
+    page, errors = page_and_errors
+    page.goto("/#/identify")
+    page.wait_for_function("window.kindView && window.kindView.page === 'identify' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+    # live validation: the sweep must stay below 0.4 x the decimation rate
+    end_hz = page.locator("[data-field='excitation.end_hz']")
+    end_hz.locator("input").fill("45")
+    expect(end_hz.locator(".field-error")).to_contain_text("0.4")
+    # the server's model-level 422 (field "<root>") names excitation.end_hz in its message: shown next to that field
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#kind-run")
+    assert resp.value.status == 422
+    expect(end_hz.locator(".field-error")).to_contain_text("40 Hz")
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = false")
+    errors[:] = [e for e in errors if "422" not in e]
+    fill(page, "label", "ui identification chirp 0.2-8 Hz")
+    fill(page, "excitation.start_hz", "0.2")
+    fill(page, "excitation.end_hz", "8")
+    fill(page, "excitation.duration_s", "8")
+    expect(end_hz.locator(".field-error")).to_be_empty()
+    page.wait_for_function("window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+    page.click("#kind-run")
+    expect(page.locator("#kind-progress")).to_be_visible()
+    run_id = wait_results(page)
+    assert f"run={run_id}" in page.url
+    board = page.locator("#model-board tbody tr")
+    expect(board).to_have_count(4)
+    for m in ("ss", "narx", "hw", "tf"):
+        row = page.locator(f"#model-board tr[data-method='{m}']")
+        for cls in ("fit-est", "fit-chirp", "fit-steps"):
+            text = row.locator(f"td.{cls}").inner_text()
+            assert NUM.match(text), (m, cls, text)
+            assert 50.0 < float(text) <= 100.0, (m, cls, text)
+    # the SS model's zeros are non-minimum phase (the paper's remark): flagged on the board and drawn in red
+    expect(page.locator("#model-board tr[data-method='ss']")).to_contain_text("non-minimum phase")
+    expect(page.locator("#nmp-notes")).to_contain_text("SS")
+    assert page.evaluate("document.getElementById('pz-ss').data.some(t => /non-minimum-phase/.test(t.name) && t.x.length === 2)")
+    assert page.evaluate("document.getElementById('pz-tf').data.every(t => t.name !== 'unit circle')")  # TF is the s-plane
+    # plots have traces; fit % is in the legends
+    assert n_traces(page, "board-overlay") == 5
+    assert page.evaluate("document.getElementById('board-overlay').data.filter(t => / fit \\d/.test(t.name)).length") == 4
+    assert n_traces(page, "plot-ident-recon") == 3
+    assert n_traces(page, "plot-ident-est") == 5
+    assert page.evaluate("document.getElementById('plot-ident-throttle').data[0].x.length") > 500
+    assert n_traces(page, "plot-held-chirp") == 5 and n_traces(page, "plot-held-steps") == 5
+    assert n_traces(page, "bode") == 6  # ss, hw, tf: magnitude + phase
+    assert n_traces(page, "plot-resid-auto") == 4 + 2  # four models + the ±band
+    shot(page, screenshots, "identify-results-1280")
+    # the run view (history deep link) renders the same panels
+    page.goto(f"/#/runs/{run_id}")
+    page.wait_for_function(f"window.studyView && window.studyView.id === {run_id!r} && window.studyView.rendered", timeout=TIMEOUT_MS)
+    expect(page.locator("#model-board tbody tr")).to_have_count(4)
+    assert n_traces(page, "plot-ident-est") == 5
+    shot(page, screenshots, "run-view-identification")
+
+
+def test_validation_rmse_table(page_and_errors, screenshots):
+    page, errors = page_and_errors
+    page.goto("/#/validate")
+    page.wait_for_function("window.kindView && window.kindView.page === 'validate'", timeout=TIMEOUT_MS)
+    fill(page, "label", "ui validation")
+    page.uncheck("[data-field='methods'] input[value='narx']")
+    page.uncheck("[data-field='sequences'] input[value='full_range']")
+    page.uncheck("[data-field='sequences'] input[value='63_64_nm']")
+    steps = page.locator("[data-field='user_steps']")
+    steps.locator(".pair-add").click()
+    steps.locator(".pair-add").click()
+    cells = steps.locator("tbody input")
+    cells.nth(0).fill("0")
+    cells.nth(1).fill("60")
+    cells.nth(2).fill("2")
+    cells.nth(3).fill("250")
+    # client check names the row and the range
+    expect(steps.locator(".field-error")).to_contain_text("200")
+    # the server's 422 (client checks bypassed) names user_steps.1.1: the cell is marked, the message is next to the table
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#kind-run")
+    assert resp.value.status == 422
+    assert resp.value.json()["error"]["field"] == "user_steps.1.1"
+    expect(steps.locator(".field-error")).to_contain_text("row 2")
+    expect(steps.locator("input.cell-invalid")).to_have_count(1)
+    shot(page, screenshots, "validate-server-error")
+    errors[:] = [e for e in errors if "422" not in e]
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = false")
+    cells.nth(3).fill("66")
+    page.click("#kind-run")
+    wait_results(page)
+    rows = page.locator("#rmse-table tbody tr")
+    expect(rows).to_have_count(4)  # (60_74_nm, user) x (ss, hw)
+    for k in range(4):
+        text = rows.nth(k).locator("td.ours").inner_text()
+        assert NUM.match(text) and float(text) < 20.0, text
+    # the paper's Table value is shown beside ours for the 60 -> 74 Nm step (SS: 0.5241 Nm)
+    expect(page.locator("#rmse-table tr[data-seq='60_74_nm'][data-method='ss'] td.paper")).to_have_text("0.5241")
+    expect(page.locator("#rmse-table tr[data-seq='user'][data-method='hw']")).to_contain_text("not reported")
+    assert n_traces(page, "plot-seq-60_74_nm") == 4 and n_traces(page, "plot-seq-user") == 4
+    assert page.evaluate("document.getElementById('plot-seq-user').data[1].x.length") > 100
+    shot(page, screenshots, "validate-results-1280")
+
+
+def test_cruise_with_and_without_dob(page_and_errors, screenshots):
+    page, _ = page_and_errors
+    page.goto("/#/cruise")
+    page.wait_for_function("window.kindView && window.kindView.page === 'cruise' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+    fill(page, "label", "ui cruise GS vs GS+DOB")
+    page.uncheck("[data-field='controllers'] input[value='fixed_pid']")
+    expect(page.locator("[data-field='controllers'] input[value='gain_scheduled']")).to_be_checked()
+    expect(page.locator("[data-field='controllers'] input[value='gain_scheduled_dob']")).to_be_checked()
+    # the load picker: a table profile shows the editable table and redraws the preview
+    page.select_option("[data-field='load.type'] select", "table")
+    expect(page.locator("[data-field='load.points'] tbody tr")).to_have_count(5)
+    page.select_option("[data-field='load.type'] select", "paper_up")
+    expect(page.locator("[data-field='load.points']")).to_be_hidden()
+    page.click("#kind-run")
+    wait_results(page)
+    rows = page.locator("#metrics-table tbody tr")
+    expect(rows).to_have_count(2)
+    gs = page.locator("#metrics-table tr[data-controller='gain_scheduled'] td.max-dev").inner_text()
+    dob = page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.max-dev").inner_text()
+    assert NUM.match(gs) and NUM.match(dob), (gs, dob)
+    assert float(dob) < float(gs), (gs, dob)
+    # paper ramp up: the paper's Table 8 values are beside ours
+    expect(page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.paper").first).to_have_text("28")
+    expect(page.locator("#design-table tbody tr")).to_have_count(4)  # 3 scheduling points + fixed PID
+    assert page.evaluate("document.getElementById('plot-cruise-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 2
+    assert n_traces(page, "plot-cruise-throttle_command_deg") == 2
+    assert n_traces(page, "plot-cruise-load_torque_nm") == 2
+    shot(page, screenshots, "cruise-results-1280")
+
+
+def test_paper_run_tables_beside_paper(wide_page, screenshots):
+    page, _ = wide_page
+    page.goto("/#/paper")
+    page.wait_for_function("window.kindView && window.kindView.page === 'paper'", timeout=TIMEOUT_MS)
+    page.click("#kind-run")
+    expect(page.locator("#kind-progress")).to_be_visible()
+    wait_results(page)
+    expect(page.locator("#paper-ident-table tbody tr")).to_have_count(4)
+    expect(page.locator("#paper-ident-table tr[data-method='ss'] td.paper")).to_have_text("91.57")
+    assert NUM.match(page.locator("#paper-ident-table tr[data-method='ss'] td.ours").inner_text())
+    expect(page.locator("#paper-rmse-table tbody tr")).to_have_count(9)
+    expect(page.locator("#paper-cruise-ours tbody tr")).to_have_count(8)
+    expect(page.locator("#paper-cruise-ours tr[data-ramp='ramp_down'][data-controller='gain_scheduled'] td.paper").first).to_have_text("62")
+    assert page.evaluate("document.getElementById('plot-ramp_up-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 4
+    assert n_traces(page, "plot-ramp_down-throttle_command_deg") == 4
+    expect(page.locator(".study-tiles").first).to_contain_text("Elapsed")
+    shot(page, screenshots, "paper-results-1920")

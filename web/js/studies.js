@@ -1,0 +1,514 @@
+// Result panels of the study run kinds (identification, validation, cruise, paper).
+// Used by the kind pages (after a run) and by the run view (#/runs/<id>), so history deep links
+// show the same panels.  Everything shown is read from the run's summary and stored channels;
+// the only hard-coded numbers are the paper's published ones (PAPER_FIGURES, cited in captions).
+import { api, ApiError } from "./api.js";
+import { el, fmt } from "./ui.js";
+import { plotFigure, loadPlotly } from "./charts.js";
+
+export const STUDY_KINDS = ["identification", "validation", "cruise", "paper"];
+
+/** The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5–9), as in engine_core.studies.PAPER_FIGURES. */
+export const PAPER_FIGURES = {
+  identification: { ss: { fit_percent: 91.57 }, narx: { fit_percent: 98.42 }, hw: { fit_percent: 94.65 } },
+  validation: {
+    full_range: { ss: { rmse_nm: 0.0144 }, narx: { rmse_nm: 0.5695 }, hw: { rmse_nm: 0.0389 } },
+    "60_74_nm": { ss: { rmse_nm: 0.5241 }, hw: { rmse_nm: 0.4313 } },
+    "63_64_nm": { ss: { rmse_nm: 0.0126 }, hw: { rmse_nm: 0.0405 } },
+  },
+  cruise: {
+    ramp_up: { gain_scheduled: { max_deviation_rpm: 50.0, rmse_rpm: 26.29 }, gain_scheduled_dob: { max_deviation_rpm: 28.0, rmse_rpm: 9.36 } },
+    ramp_down: { gain_scheduled: { max_deviation_rpm: 62.0, rmse_rpm: 27.72 }, gain_scheduled_dob: { max_deviation_rpm: 37.0, rmse_rpm: 12.7 } },
+  },
+};
+export const PAPER_CITE = "Özkan & Erbatur (2026)";
+export const PAPER_RAMPS = {
+  ramp_up: { type: "ramp", start_nm: 10, end_nm: 70, start_s: 2, end_s: 12 },
+  ramp_down: { type: "ramp", start_nm: 70, end_nm: 10, start_s: 2, end_s: 12 },
+};
+
+export const METHOD_NAMES = { ss: "State space (N4SID)", narx: "NARX", hw: "Hammerstein–Wiener", tf: "Transfer function" };
+export const METHOD_SHORT = { ss: "SS", narx: "NARX", hw: "HW", tf: "TF" };
+export const METHOD_COLORS = { ss: "#4cc9f0", narx: "#f9a03f", hw: "#7bd389", tf: "#b388eb" };
+export const CONTROLLER_NAMES = {
+  fixed_pid: "Fixed PID", gain_scheduled: "Gain-scheduled PID", gain_scheduled_dob: "Gain-scheduled PID + DOB",
+  gain_scheduled_dob_measured: "Gain-scheduled PID + DOB (measured torque)",
+};
+const CONTROLLER_SHORT = { fixed_pid: "Fixed PID", gain_scheduled: "GS PID", gain_scheduled_dob: "GS PID + DOB", gain_scheduled_dob_measured: "GS PID + DOB (meas.)" };
+export const CONTROLLER_COLORS = { fixed_pid: "#f25f5c", gain_scheduled: "#f9a03f", gain_scheduled_dob: "#4cc9f0", gain_scheduled_dob_measured: "#7bd389" };
+export const SEQUENCE_NAMES = { full_range: "Full-range steps", "60_74_nm": "60 → 74 Nm step", "63_64_nm": "63 → 64 Nm step", user: "User steps" };
+const MEASURED = "#e7edf4";
+const NMP = "#ff4d4f";
+
+// ---- data -----------------------------------------------------------------------------
+const csvCache = new Map();
+
+function parseCsv(text) {
+  const lines = text.split("\n");
+  const names = lines[0].split(",").map((h) => h.replace(/ \[[^\]]*\]$/, "").trim());
+  const rows = lines.slice(1).filter((l) => l.length);
+  const cols = names.map(() => new Float64Array(rows.length));
+  rows.forEach((line, i) => {
+    const parts = line.split(",");
+    for (let k = 0; k < names.length; k++) cols[k][i] = parts[k] === undefined || parts[k] === "" ? NaN : Number(parts[k]);
+  });
+  return Object.fromEntries(names.map((n, k) => [n, cols[k]]));
+}
+
+/**
+ * Channels of a finished study run, at most ~maxPoints samples: {t, channels: {name: [..]}}.
+ * The signals endpoint serves the channels the run lists; study channels it does not list yet
+ * (e.g. `torque_reconstructed_nm`, `{controller}__speed_rpm`) are read from the run's CSV export,
+ * which holds every stored channel, and thinned here.
+ */
+export async function studySignals(run, names, maxPoints = 4000) {
+  const listed = new Set((run.channels || []).map((c) => c.name));
+  if (names.every((n) => listed.has(n))) {
+    const sig = await api.signals(run.id, { channels: names, maxPoints });
+    return { t: sig.t, channels: sig.channels };
+  }
+  let p = csvCache.get(run.id);
+  if (!p) {
+    p = fetch(api.exportUrl(run.id, "csv")).then(async (r) => {
+      if (!r.ok) {
+        let body = {};
+        try { body = (await r.json()).error || {}; } catch { /* not JSON */ }
+        throw new ApiError({ status: r.status, code: body.code, message: body.message || `signals unavailable (${r.status})` });
+      }
+      return parseCsv(await r.text());
+    });
+    csvCache.set(run.id, p);
+    p.catch(() => csvCache.delete(run.id));
+    if (csvCache.size > 6) csvCache.delete(csvCache.keys().next().value);
+  }
+  const data = await p;
+  const t = data.time_s || new Float64Array(0);
+  const stride = Math.max(1, Math.ceil(t.length / maxPoints));
+  const pick = (arr) => { const out = []; for (let i = 0; i < arr.length; i += stride) out.push(Number.isFinite(arr[i]) ? arr[i] : null); return out; };
+  const channels = {};
+  for (const n of names) if (n !== "time_s" && data[n]) channels[n] = pick(data[n]);
+  return { t: pick(t), channels };
+}
+
+// ---- small DOM helpers -------------------------------------------------------------------
+const panel = (title, ...children) => el("section", { class: "panel study-panel" }, el("h2", { text: title }), ...children);
+const chart = (id, cls = "") => el("div", { class: `chart ${cls}`, id });
+const caption = (text) => el("p", { class: "muted small caption", text });
+const flag = (text, cls) => el("span", { class: `flag ${cls}`, text });
+
+/** A table whose cells are Nodes/strings, or {num, d, cls, title} for right-aligned numbers. */
+function tbl(headers, rows, { id, cls = "" } = {}) {
+  const cell = (c) => {
+    if (c && typeof c === "object" && !(c instanceof Node) && "num" in c) {
+      return el("td", { class: `num ${c.cls || ""}`, title: c.title, text: c.num === null || c.num === undefined || Number.isNaN(c.num) ? "—" : (c.prec ? Number(c.num).toPrecision(c.prec) : fmt(c.num, c.d ?? 2)) + (c.suffix || "") });
+    }
+    return el("td", {}, c ?? "—");
+  };
+  return el("div", { class: "tbl-wrap" }, el("table", { class: `tbl study-tbl ${cls}`, id },
+    el("thead", {}, el("tr", {}, headers.map((h) => el("th", { text: h })))),
+    el("tbody", {}, rows.map((r) => el("tr", r.attrs || {}, (r.cells || r).map(cell))))));
+}
+
+function tiles(items) {
+  return el("div", { class: "study-tiles" }, items.map(([k, v, u]) => el("div", { class: "tile" },
+    el("span", { class: "tile-k", text: k }), el("span", { class: "tile-v", text: v }), el("span", { class: "tile-u", text: u || "" }))));
+}
+
+const line = (name, x, y, color, { unit = "", line: ln = {}, ...rest } = {}) => ({
+  type: "scatter", mode: "lines", name, x, y, line: { width: 1.5, color, ...ln },
+  hovertemplate: `%{y:.3f} ${unit}<extra>${name}</extra>`, ...rest,
+});
+
+function bandLines(band, x0, x1) {
+  return [
+    { type: "scatter", mode: "lines", name: "99 % confidence band", x: [x0, x1], y: [band, band], line: { color: "#9aa7b6", dash: "dash", width: 1 }, hoverinfo: "skip", legendgroup: "band" },
+    { type: "scatter", mode: "lines", name: "99 % band", x: [x0, x1], y: [-band, -band], line: { color: "#9aa7b6", dash: "dash", width: 1 }, hoverinfo: "skip", legendgroup: "band", showlegend: false },
+  ];
+}
+
+// ---- identification ---------------------------------------------------------------------
+function isNmp(z, plane) { return plane === "s" ? z[0] > 1e-9 : Math.hypot(z[0], z[1]) > 1 + 1e-9; }
+
+/** The model board: every fitted model in one table (fit %, delay, converged, warnings). */
+export function modelBoard(ident, { id = "model-board", compact = false } = {}) {
+  const methods = Object.keys(ident.methods || {});
+  const best = (key) => Math.max(...methods.map((m) => ident.methods[m][key] ?? -Infinity));
+  const hi = (m, key) => (ident.methods[m][key] !== undefined && ident.methods[m][key] === best(key) && methods.length > 1 ? "best" : "");
+  const rows = methods.map((m) => {
+    const e = ident.methods[m];
+    const plane = m === "tf" ? "s" : "z";
+    const nmp = (e.zeros || []).filter((z) => isNmp(z, plane)).length;
+    return {
+      attrs: { "data-method": m },
+      cells: [
+        el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${METHOD_COLORS[m]}` }), ` ${METHOD_NAMES[m] || m}`),
+        { num: e.fit_percent_estimation, d: 2, cls: `fit-est ${hi(m, "fit_percent_estimation")}` },
+        { num: e.fit_percent_chirp, d: 2, cls: `fit-chirp ${hi(m, "fit_percent_chirp")}` },
+        { num: e.fit_percent_steps, d: 2, cls: `fit-steps ${hi(m, "fit_percent_steps")}` },
+        e.input_delay_s === null || e.input_delay_s === undefined ? "—" : el("span", { class: "nowrap", text: `${fmt(1000 * e.input_delay_s, 0)} ms (${e.input_delay_samples} samples)` }),
+        e.converged ? flag("yes", "ok") : flag("no", "bad"),
+        e.zeros ? (nmp ? flag(`non-minimum phase (${nmp} zero${nmp > 1 ? "s" : ""})`, "warn") : flag("minimum phase", "ok")) : el("span", { class: "muted", text: "nonlinear" }),
+        { num: e.elapsed_s, d: 2 },
+        (e.warnings || []).length ? el("span", { class: "warn-text", text: e.warnings.join("; ") }) : el("span", { class: "muted", text: "none" }),
+      ],
+    };
+  });
+  const headers = ["Model", "Fit estimation [%]", "Fit held-out chirp [%]", "Fit held-out steps [%]", "Input delay", "Converged", "Zeros", "Fit time [s]", "Warnings"];
+  if (compact) return tbl(headers.slice(0, 4), rows.map((r) => ({ attrs: r.attrs, cells: r.cells.slice(0, 4) })), { id, cls: "board" });
+  return tbl(headers, rows, { id, cls: "board" });
+}
+
+async function heldOutPlot(box, ident, record, { title } = {}) {
+  const tr = (ident.held_out_traces || {})[record];
+  if (!tr) return plotFigure(box, { title: title || `Held-out ${record} record`, xTitle: "time [s]", yTitle: "engine torque [Nm]", traces: [] });
+  const methods = Object.keys(ident.methods).filter((m) => tr[m]);
+  const traces = [line("measured (reconstructed)", tr.time_s, tr.measured_nm, MEASURED, { unit: "Nm", line: { width: 2 } }),
+    ...methods.map((m) => line(`${METHOD_SHORT[m]} — fit ${fmt(ident.methods[m][`fit_percent_${record}`], 1)} %`, tr.time_s, tr[m], METHOD_COLORS[m], { unit: "Nm", line: { dash: "dot" } }))];
+  return plotFigure(box, { title: title || `Held-out ${record} record: simulated vs measured torque`, xTitle: "time [s]", yTitle: "engine torque [Nm]", traces });
+}
+
+async function residualPlots(boxA, boxX, ident) {
+  const methods = Object.keys(ident.methods);
+  const r0 = ident.methods[methods[0]].residuals || {};
+  const band = r0.band;
+  const dec = ident.decimate_to_hz;
+  const xTitle = `lag [samples${dec ? ` @ ${fmt(dec, 0)} Hz` : ""}]`;
+  const ac = methods.map((m) => {
+    const a = ident.methods[m].residuals.autocorrelation;
+    return { ...line(METHOD_SHORT[m], a.map((_, k) => k).slice(1), a.slice(1), METHOD_COLORS[m]), mode: "lines+markers", marker: { size: 4 } };
+  });
+  const xc = methods.map((m) => {
+    const a = ident.methods[m].residuals.input_cross_correlation;
+    return { ...line(METHOD_SHORT[m], a.map((_, k) => k), a, METHOD_COLORS[m]), mode: "lines+markers", marker: { size: 4 } };
+  });
+  const n = Math.max(...methods.map((m) => ident.methods[m].residuals.autocorrelation.length));
+  await plotFigure(boxA, { title: "Residual autocorrelation (whiteness test, lags ≥ 1)", xTitle, yTitle: "correlation [-]", traces: [...ac, ...(band ? bandLines(band, 1, n - 1) : [])] });
+  await plotFigure(boxX, { title: "Input–residual cross-correlation (independence test)", xTitle, yTitle: "correlation [-]", traces: [...xc, ...(band ? bandLines(band, 0, n - 1) : [])] });
+}
+
+async function bodePlot(box, ident) {
+  const methods = Object.keys(ident.methods).filter((m) => ident.methods[m].bode);
+  const traces = [];
+  for (const m of methods) {
+    const b = ident.methods[m].bode;
+    traces.push({ ...line(METHOD_SHORT[m], b.frequency_hz, b.magnitude_db, METHOD_COLORS[m], { unit: "dB" }), legendgroup: m });
+    traces.push({ ...line(`${METHOD_SHORT[m]} phase`, b.frequency_hz, b.phase_deg, METHOD_COLORS[m], { unit: "deg" }), xaxis: "x2", yaxis: "y2", legendgroup: m, showlegend: false });
+  }
+  await plotFigure(box, {
+    title: "Bode diagram (throttle → torque)", xTitle: "", yTitle: "magnitude [dB]", traces,
+    layout: {
+      hovermode: "x unified",
+      xaxis: { type: "log", title: { text: "" }, anchor: "y", showticklabels: false, matches: "x2" },
+      yaxis: { domain: [0.54, 1], title: { text: "magnitude [dB]", standoff: 4 } },
+      xaxis2: { type: "log", anchor: "y2", title: { text: "frequency [Hz]", standoff: 4 } },
+      yaxis2: { domain: [0, 0.44], anchor: "x2", title: { text: "phase [deg]", standoff: 4 } },
+    },
+  });
+}
+
+async function poleZeroPlot(box, m, e) {
+  const plane = m === "tf" ? "s" : "z";
+  const poles = e.poles || [], zeros = e.zeros || [];
+  const mp = zeros.filter((z) => !isNmp(z, plane)), nmp = zeros.filter((z) => isNmp(z, plane));
+  const pt = (name, pts, symbol, color, extra = {}) => ({
+    type: "scatter", mode: "markers", name, x: pts.map((p) => p[0]), y: pts.map((p) => p[1]),
+    marker: { symbol, size: 11, color, line: { width: 2, color } }, hovertemplate: `Re %{x:.4f}<br>Im %{y:.4f}<extra>${name}</extra>`, ...extra,
+  });
+  const traces = [];
+  if (plane === "z") {
+    const th = Array.from({ length: 181 }, (_, k) => (2 * Math.PI * k) / 180);
+    traces.push({ type: "scatter", mode: "lines", name: "unit circle", x: th.map(Math.cos), y: th.map(Math.sin), line: { color: "#6b7889", width: 1, dash: "dot" }, hoverinfo: "skip" });
+  }
+  const nZeroPoles = poles.filter((p) => Math.hypot(p[0], p[1]) < 1e-12).length;
+  traces.push(pt(`poles (${poles.length}${nZeroPoles ? `, ${nZeroPoles} at 0: delay` : ""})`, poles, "x-thin", METHOD_COLORS[m]));
+  if (mp.length) traces.push(pt("zeros (minimum phase)", mp, "circle-open", METHOD_COLORS[m]));
+  if (nmp.length) traces.push(pt(plane === "z" ? "non-minimum-phase zeros (|z| > 1)" : "non-minimum-phase zeros (Re > 0)", nmp, "circle-open", NMP, { marker: { symbol: "circle-open", size: 13, color: NMP, line: { width: 3, color: NMP } } }));
+  const layout = {
+    hovermode: "closest",
+    xaxis: { title: { text: plane === "z" ? "Re z [-]" : "Re s [1/s]", standoff: 4 }, zeroline: true },
+    yaxis: { title: { text: plane === "z" ? "Im z [-]" : "Im s [1/s]", standoff: 4 }, zeroline: true, ...(plane === "z" ? { scaleanchor: "x", scaleratio: 1 } : {}) },
+    legend: { orientation: "h", x: 0, xanchor: "left", y: -0.2, font: { size: 10 } },
+    margin: { l: 58, r: 12, t: 30, b: 78 },
+  };
+  await plotFigure(box, { title: `${METHOD_SHORT[m]} — ${plane === "z" ? "z-plane (discrete)" : "s-plane (continuous)"}`, traces, layout, xTitle: "", yTitle: "" });
+}
+
+/** Bode + pole-zero + board for an identification summary (no signals needed). */
+async function modelAnalysis(root, ident, prefix) {
+  const withPz = Object.keys(ident.methods).filter((m) => ident.methods[m].poles);
+  const bode = chart(`${prefix}bode`, "tall");
+  const pzGrid = el("div", { class: "plot-grid pz-grid" });
+  const nmpNotes = withPz.flatMap((m) => {
+    const plane = m === "tf" ? "s" : "z";
+    const z = (ident.methods[m].zeros || []).filter((p) => isNmp(p, plane));
+    return z.length ? [el("li", {}, el("strong", { text: `${METHOD_SHORT[m]}: ` }),
+      `${z.length} non-minimum-phase zero${z.length > 1 ? "s" : ""} at ${z.map((p) => `${fmt(p[0], 3)} ${p[1] < 0 ? "−" : "+"} ${fmt(Math.abs(p[1]), 3)}j`).join(", ")}` +
+      (plane === "z" ? ` (|z| = ${fmt(Math.hypot(...z[0]), 3)} > 1)` : "") + (m === "ss" ? " — as the paper remarks of its SS model." : ".")) ] : [];
+  });
+  root.append(panel("Frequency response and pole-zero maps", el("div", { class: "plot-grid" }, bode, el("div", {},
+    el("p", { class: "small", text: "Zeros outside the unit circle (z-plane) or in the right half plane (s-plane) are non-minimum phase, drawn in red." }),
+    nmpNotes.length ? el("ul", { class: "nmp-notes", id: `${prefix}nmp-notes` }, nmpNotes) : el("p", { class: "muted small", text: "All zeros are minimum phase." }),
+    Object.keys(ident.methods).some((m) => !ident.methods[m].bode) ? caption("NARX is nonlinear: it has no frequency response or pole-zero map.") : null,
+    caption("SS and HW are discrete models (Ts = 1/decimation rate); TF is continuous with a separate input delay. HW shows its linear block."))), pzGrid));
+  const boxes = withPz.map((m) => chart(`${prefix}pz-${m}`, "square"));
+  boxes.forEach((b) => pzGrid.append(b));
+  await bodePlot(bode, ident);
+  for (let i = 0; i < withPz.length; i++) await poleZeroPlot(boxes[i], withPz[i], ident.methods[withPz[i]]);
+}
+
+async function renderIdentification(root, run) {
+  const s = run.summary || {};
+  const methods = Object.keys(s.methods || {});
+  if (!methods.length) { root.append(panel("Results", el("p", { class: "muted", text: "This run fitted no models." }))); return; }
+  const op = s.operating_point || {}, rec = s.reconstruction || {};
+  const cfgAmp = run.config?.excitation?.amplitude_deg;
+  root.append(panel("Experiment", tiles([
+    ["Operating point", `${fmt(op.throttle_deg, 1)} deg · ${fmt(op.speed_rpm, 0)} rpm`, `${fmt(op.torque_nm, 1)} Nm`],
+    ["Excitation amplitude", fmt(s.amplitude_deg, 3), `deg ${cfgAmp ? "(set)" : "(automatic)"}`],
+    ["Settle time", fmt(s.settle_time_s, 2), "s"],
+    ["Reconstruction RMS (filtered)", fmt(rec.filtered_rms_nm, 3), `Nm · fit ${fmt(rec.filtered_fit_percent, 1)} %`],
+    ["Reconstruction RMS (raw)", fmt(rec.raw_rms_nm, 3), `Nm · fit ${fmt(rec.raw_fit_percent, 1)} %`],
+    ["Elapsed", fmt(s.elapsed_s, 2), "s"],
+  ])));
+  // model board
+  const overlay = chart("board-overlay");
+  const recSel = el("select", { id: "board-record", "aria-label": "Record shown in the overlay" },
+    Object.keys(s.held_out_traces || {}).map((k) => el("option", { value: k, text: `held-out ${k}` })), el("option", { value: "estimation", text: "estimation record" }));
+  root.append(panel("Model board", modelBoard(s),
+    caption("Fit % = 100·(1 − ‖y − ŷ‖ / ‖y − mean y‖), simulated from rest on each record (best per column highlighted). Held-out records are the same band swept downwards (chirp) and throttle steps."),
+    el("div", { class: "board-tools" }, el("label", {}, "Overlay ", recSel)), overlay));
+  // signals
+  const sigNames = ["throttle_command_deg", "speed_error_rpm", "torque_reconstructed_nm", "torque_true_filtered_nm", "engine_torque_nm", ...methods.map((m) => `${m}_simulated_nm`)];
+  const boxes = { thr: chart("plot-ident-throttle"), err: chart("plot-ident-error"), recon: chart("plot-ident-recon"), est: chart("plot-ident-est") };
+  const heldBoxes = Object.keys(s.held_out_traces || {}).map((k) => [k, chart(`plot-held-${k}`)]);
+  const corrA = chart("plot-resid-auto"), corrX = chart("plot-resid-cross");
+  root.append(
+    panel("Closed-loop experiment (estimation record)", el("div", { class: "plot-grid" }, boxes.thr, boxes.err, boxes.recon, boxes.est)),
+    heldBoxes.length ? panel("Held-out validation records", el("div", { class: "plot-grid" }, heldBoxes.map(([, b]) => b))) : null,
+    panel("Residual analysis", el("div", { class: "plot-grid" }, corrA, corrX),
+      caption("Residuals of the estimation record; correlations inside the dashed ±band (99 %) are consistent with white residuals independent of the input.")));
+  await loadPlotly();
+  let sig = null, sigErr = null;
+  try { sig = await studySignals(run, sigNames); } catch (e) { sigErr = e; }
+  const est = (sig && sig.channels) || {};
+  const t = sig ? sig.t : [];
+  await plotFigure(boxes.thr, { title: "Throttle command (excitation)", xTitle: "time [s]", yTitle: "throttle [deg]", traces: est.throttle_command_deg ? [line("throttle command [deg]", t, est.throttle_command_deg, "#f9a03f", { unit: "deg" })] : [] });
+  await plotFigure(boxes.err, { title: "Dyno speed error", xTitle: "time [s]", yTitle: "speed error [rpm]", traces: est.speed_error_rpm ? [line("speed error [rpm]", t, est.speed_error_rpm, "#4cc9f0", { unit: "rpm" })] : [] });
+  await plotFigure(boxes.recon, {
+    title: `Torque reconstruction (Eq. 17) — RMS ${fmt(rec.filtered_rms_nm, 3)} Nm, fit ${fmt(rec.filtered_fit_percent, 1)} %`, xTitle: "time [s]", yTitle: "engine torque [Nm]",
+    traces: [["engine_torque_nm", "true torque (raw)", "#6b7889"], ["torque_true_filtered_nm", "true torque (filtered)", MEASURED], ["torque_reconstructed_nm", "reconstructed", "#f25f5c"]]
+      .filter(([n]) => est[n]).map(([n, name, c]) => line(name, t, est[n], c, { unit: "Nm", line: n === "torque_reconstructed_nm" ? { dash: "dot" } : {} })),
+  });
+  const estTraces = est.torque_reconstructed_nm ? [line("measured (reconstructed)", t, est.torque_reconstructed_nm, MEASURED, { unit: "Nm", line: { width: 2 } }),
+    ...methods.filter((m) => est[`${m}_simulated_nm`]).map((m) => line(`${METHOD_SHORT[m]} — fit ${fmt(s.methods[m].fit_percent_estimation, 1)} %`, t, est[`${m}_simulated_nm`], METHOD_COLORS[m], { unit: "Nm", line: { dash: "dot" } }))] : [];
+  await plotFigure(boxes.est, { title: "Estimation record: simulated vs measured torque", xTitle: "time [s]", yTitle: "engine torque [Nm]", traces: estTraces });
+  if (sigErr) boxes.thr.parentNode.after(el("p", { class: "form-error", text: `Signals could not be loaded: ${sigErr.message}` }));
+  for (const [k, b] of heldBoxes) await heldOutPlot(b, s, k);
+  const drawOverlay = async () => {
+    if (recSel.value === "estimation") await plotFigure(overlay, { title: "Model overlay: estimation record", xTitle: "time [s]", yTitle: "engine torque [Nm]", traces: estTraces });
+    else await heldOutPlot(overlay, s, recSel.value, { title: `Model overlay: held-out ${recSel.value} record` });
+  };
+  recSel.addEventListener("change", drawOverlay);
+  await drawOverlay();
+  await residualPlots(corrA, corrX, s);
+  await modelAnalysis(root, s, "");
+}
+
+// ---- validation ---------------------------------------------------------------------------
+function flagsCell(e) {
+  if (!e) return "—";
+  const out = [];
+  if (e.diverged) out.push(flag("diverged", "bad"));
+  if (e.oscillating) out.push(flag("oscillating", "warn"));
+  return out.length ? el("span", {}, out) : flag("ok", "ok");
+}
+
+export function rmseTable(rmse, paper, { id = "rmse-table" } = {}) {
+  const rows = [];
+  for (const [seq, per] of Object.entries(rmse || {})) {
+    for (const [m, e] of Object.entries(per)) {
+      const ref = paper?.[seq]?.[m]?.rmse_nm;
+      rows.push({ attrs: { "data-seq": seq, "data-method": m, class: e.diverged ? "row-bad" : e.oscillating ? "row-warn" : "" },
+        cells: [SEQUENCE_NAMES[seq] || seq, el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${METHOD_COLORS[m]}` }), ` ${METHOD_SHORT[m] || m}`),
+          { num: e.rmse_nm, d: 4, cls: "ours" }, flagsCell(e), { num: ref ?? null, d: 4, cls: "paper" },
+          ref === undefined || ref === null ? el("span", { class: "muted", text: "not reported" }) : el("span", { class: "muted", text: `${fmt(e.rmse_nm / ref, 1)}×` })] });
+    }
+  }
+  return tbl(["Sequence", "Model", "RMSE ours [Nm]", "Loop", "RMSE paper [Nm]", "Ours / paper"], rows, { id, cls: "rmse" });
+}
+
+async function renderValidation(root, run) {
+  const s = run.summary || {};
+  const seqs = Object.keys(s.sequences || s.rmse || {});
+  const methods = [...new Set(Object.values(s.rmse || {}).flatMap((per) => Object.keys(per)))];
+  root.append(el("div", { class: "two-col" },
+    panel("Closed-loop RMSE: ours vs the paper (Tables 5–7)", rmseTable(s.rmse, PAPER_FIGURES.validation),
+      caption(`Ours: torque RMSE of each model's closed loop (same PI) against the engine's, this run. Paper: ${PAPER_CITE}, Tables 5–7 (published values; "not reported" where the paper gives none). Flags: oscillating = sustained oscillation of the loop, diverged = the loop left the envelope.`)),
+    panel("Loop and models", tiles([["PI gain Kp", fmt(s.pi?.kp_deg_per_nm, 4), "deg/Nm"], ["PI gain Ki", fmt(s.pi?.ki_deg_per_nm_s, 3), "deg/(Nm·s)"], ["Pre-roll", fmt(s.pre_roll_s, 1), "s"]]),
+      s.identification ? modelBoard({ methods: s.identification }, { id: "validation-board", compact: true }) : null,
+      caption("The models are identified at the operating point first (default experiment), then each replaces the engine in the torque loop."))));
+  const boxes = seqs.map((q) => chart(`plot-seq-${q}`));
+  root.append(panel("Closed-loop torque: each model against the engine", el("div", { class: "plot-grid" }, boxes)));
+  await loadPlotly();
+  const names = ["torque_reference_nm", "engine_torque_nm", "sequence_index", ...methods.map((m) => `${m}_torque_nm`)];
+  let sig;
+  try { sig = await studySignals(run, names, 20000); } catch (e) { root.append(el("p", { class: "form-error", text: `Signals could not be loaded: ${e.message}` })); sig = { t: [], channels: {} }; }
+  const c = sig.channels;
+  for (let j = 0; j < seqs.length; j++) {
+    const idx = [];
+    (c.sequence_index || []).forEach((v, i) => { if (v === j) idx.push(i); });
+    const t0 = idx.length ? sig.t[idx[0]] : 0;
+    const tt = idx.map((i) => sig.t[i] - t0);
+    const take = (n) => idx.map((i) => c[n][i]);
+    const traces = [];
+    if (c.torque_reference_nm) traces.push(line("reference", tt, take("torque_reference_nm"), "#9aa7b6", { unit: "Nm", line: { dash: "dash", shape: "hv" } }));
+    if (c.engine_torque_nm) traces.push(line("engine (bench)", tt, take("engine_torque_nm"), MEASURED, { unit: "Nm", line: { width: 2 } }));
+    for (const m of methods) {
+      if (!c[`${m}_torque_nm`]) continue;
+      const e = s.rmse[seqs[j]]?.[m];
+      const tag = e ? ` — RMSE ${fmt(e.rmse_nm, 3)} Nm${e.diverged ? " (diverged)" : e.oscillating ? " (oscillating)" : ""}` : "";
+      traces.push(line(`${METHOD_SHORT[m]}${tag}`, tt, take(`${m}_torque_nm`), METHOD_COLORS[m], { unit: "Nm", line: { dash: "dot" } }));
+    }
+    await plotFigure(boxes[j], { title: `${SEQUENCE_NAMES[seqs[j]] || seqs[j]} (incl. ${fmt(s.pre_roll_s, 0)} s pre-roll)`, xTitle: "time [s]", yTitle: "torque [Nm]", traces });
+  }
+}
+
+// ---- cruise -----------------------------------------------------------------------------
+export function designTable(design, { id = "design-table" } = {}) {
+  const g = (x) => x.gains || {};
+  const loopCells = (l) => [{ num: l.ms, d: 3 }, { num: l.gain_margin, d: 2, title: l.gain_margin ? `${fmt(20 * Math.log10(l.gain_margin), 1)} dB` : undefined },
+    { num: l.phase_margin_deg, d: 1 }, { num: l.crossover_rad_s, d: 2 }, l.stable ? flag("stable", "ok") : flag("unstable", "bad")];
+  const rows = (design.points || []).map((p) => {
+    const nmp = (p.ss_zeros || []).filter((z) => Math.hypot(z[0], z[1]) > 1).length;
+    return { attrs: { "data-point": p.throttle_deg }, cells: [`${fmt(p.throttle_deg, 1)} deg`, { num: g(p).kp_deg_per_rpm, prec: 3 }, { num: g(p).ki_deg_per_rpm_s, prec: 3 }, { num: g(p).kd_deg_s_per_rpm, prec: 3 },
+      ...loopCells(p.loop || {}), { num: p.ss_fit_percent_steps, d: 1 }, nmp ? flag(`${nmp} NMP`, "warn") : flag("MP", "ok"),
+      { num: p.ms_with_dob_single, d: 2, cls: p.ms_with_dob_single > 3 ? "bad-num" : "" }, { num: p.ms_with_dob_scheduled, d: 2, cls: p.ms_with_dob_scheduled > 3 ? "bad-num" : "" }] };
+  });
+  const f = design.fixed_pid;
+  if (f) rows.push({ attrs: { class: "row-fixed", "data-point": "fixed" }, cells: [`fixed PID (${fmt(f.throttle_deg, 1)} deg)`, { num: g(f).kp_deg_per_rpm, prec: 3 }, { num: g(f).ki_deg_per_rpm_s, prec: 3 }, { num: g(f).kd_deg_s_per_rpm, prec: 3 }, ...loopCells(f.loop || {}), "—", "—", "—", "—"] });
+  return tbl(["Scheduling point", "Kp [deg/rpm]", "Ki [deg/(rpm·s)]", "Kd [deg·s/rpm]", "Ms [-]", "Gain margin [-]", "Phase margin [deg]", "Crossover [rad/s]", "Loop", "SS fit steps [%]", "SS zeros", "Ms with DOB, single model [-]", "Ms with DOB, scheduled [-]"], rows, { id, cls: "design" });
+}
+
+function designPanel(design) {
+  const dob = design.dob || {};
+  const q = (dob.scheduled || dob.single || [])[0];
+  return panel("Controller design", designTable(design),
+    caption(`Each PID is tuned on the SS model of its scheduling point for Ms ≤ ${fmt(design.ms_max, 2)} (sensitivity peak); gain margin hover shows dB. ` +
+      `${q ? `DOB: Q filter order ${q.q_order}, cutoff ${fmt(q.q_cutoff_hz, 1)} Hz, delay ${fmt(1000 * q.delay_s, 0)} ms. ` : ""}` +
+      `Ms with DOB > 3 is highlighted (poor robustness). Off-grid rule: ${design.off_grid_rule || "—"}.`));
+}
+
+function metricsRows(metrics, paperRamp) {
+  return Object.entries(metrics || {}).map(([c, m]) => {
+    const ref = paperRamp?.[c];
+    return { attrs: { "data-controller": c }, cells: [
+      el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${CONTROLLER_COLORS[c]}` }), ` ${CONTROLLER_NAMES[c] || c}`, m.status && m.status !== "ok" ? flag(m.status, "bad") : null),
+      { num: m.max_deviation_rpm, d: 2, cls: "max-dev" }, { num: m.rmse_rpm, d: 2, cls: "rmse" },
+      m.recovered ? { num: m.recovery_time_s, d: 2 } : flag("not recovered", "bad"), { num: m.peak_throttle_deg, d: 2 }, { num: m.saturation_time_s, d: 3, cls: m.saturation_time_s > 0 ? "warn-num" : "" },
+      ...(paperRamp !== undefined ? [{ num: ref?.max_deviation_rpm ?? null, d: 0, cls: "paper" }, { num: ref?.rmse_rpm ?? null, d: 2, cls: "paper" }] : []),
+    ] };
+  });
+}
+
+const METRIC_HEADERS = ["Controller", "Max deviation [rpm]", "RMSE [rpm]", "Recovery time [s]", "Peak throttle [deg]", "Saturation time [s]"];
+
+function paperReferenceTable() {
+  const rows = [];
+  for (const [ramp, per] of Object.entries(PAPER_FIGURES.cruise)) for (const [c, e] of Object.entries(per)) {
+    rows.push([ramp === "ramp_up" ? "Ramp up 10 → 70 Nm" : "Ramp down 70 → 10 Nm", CONTROLLER_NAMES[c], { num: e.max_deviation_rpm, d: 0 }, { num: e.rmse_rpm, d: 2 }]);
+  }
+  return tbl(["Load", "Controller", "Max deviation [rpm]", "RMSE [rpm]"], rows, { id: "paper-cruise-table" });
+}
+
+function sameLoad(a, b) { return a && b && ["type", "start_nm", "end_nm", "start_s", "end_s"].every((k) => Number(a[k] ?? NaN) === Number(b[k] ?? NaN) || a[k] === b[k]); }
+
+async function cruisePlots(container, run, controllers, prefix, refRpm, band, idp, titleSuffix = "") {
+  const kinds = ["speed_rpm", "throttle_command_deg", "load_torque_nm"];
+  const boxes = kinds.map((k) => chart(`${idp}${k}`));
+  container.append(el("div", { class: "plot-grid three" }, boxes));
+  let sig;
+  try { sig = await studySignals(run, controllers.flatMap((c) => kinds.map((k) => `${prefix}${c}__${k}`))); } catch (e) { container.append(el("p", { class: "form-error", text: `Signals could not be loaded: ${e.message}` })); sig = { t: [], channels: {} }; }
+  const tr = (k, unit) => controllers.filter((c) => sig.channels[`${prefix}${c}__${k}`]).map((c) => line(CONTROLLER_SHORT[c] || c, sig.t, sig.channels[`${prefix}${c}__${k}`], CONTROLLER_COLORS[c], { unit }));
+  const t1 = sig.t.length ? sig.t[sig.t.length - 1] : 1;
+  const ref = refRpm ? [line("reference", [0, t1], [refRpm, refRpm], "#9aa7b6", { unit: "rpm", line: { dash: "dash", width: 1 } }),
+    ...(band ? [{ ...line(`±${fmt(band, 0)} rpm recovery band`, [0, t1], [refRpm + band, refRpm + band], "#6b7889", { unit: "rpm", line: { dash: "dot", width: 1 } }), legendgroup: "band" },
+      { ...line("band", [0, t1], [refRpm - band, refRpm - band], "#6b7889", { unit: "rpm", line: { dash: "dot", width: 1 } }), legendgroup: "band", showlegend: false }] : [])] : [];
+  await plotFigure(boxes[0], { title: `Engine speed${titleSuffix}`, xTitle: "time [s]", yTitle: "speed [rpm]", traces: [...ref, ...tr("speed_rpm", "rpm")] });
+  await plotFigure(boxes[1], { title: `Throttle command${titleSuffix}`, xTitle: "time [s]", yTitle: "throttle [deg]", traces: tr("throttle_command_deg", "deg") });
+  await plotFigure(boxes[2], { title: `Dyno load torque${titleSuffix}`, xTitle: "time [s]", yTitle: "load torque [Nm]", traces: tr("load_torque_nm", "Nm") });
+}
+
+async function renderCruise(root, run) {
+  const s = run.summary || {};
+  const cfg = run.config || {};
+  const matched = Object.entries(PAPER_RAMPS).find(([, l]) => sameLoad(cfg.load, l));
+  const paperRamp = matched ? PAPER_FIGURES.cruise[matched[0]] : undefined;
+  const controllers = Object.keys(s.metrics || {});
+  root.append(el("div", { class: "two-col wide-left", id: "cruise-tables" },
+    panel("Cruise metrics: ours", tbl(paperRamp ? [...METRIC_HEADERS, "Max deviation, paper [rpm]", "RMSE, paper [rpm]"] : METRIC_HEADERS, metricsRows(s.metrics, paperRamp), { id: "metrics-table", cls: "metrics" }),
+      caption(`Max deviation and RMSE (Eq. 27) of the speed from ${fmt(s.speed_rpm, 0)} rpm over the run; recovery = last exit from the ±${fmt(Object.values(s.metrics || {})[0]?.band_rpm, 0)} rpm band after the load starts; saturation = time at 0 or the throttle limit.` +
+        (matched ? ` The load is the paper's ${matched[0].replace("_", " ")}: the paper's values (${PAPER_CITE}, Tables 8–9) are shown beside ours.` : " This load differs from the paper's ramps, so the paper's numbers (right) are for reference only."))),
+    panel("The paper's Tables 8–9", paperReferenceTable(), caption(`${PAPER_CITE}, Tables 8–9: speed deviation under the 10 → 70 Nm and 70 → 10 Nm load ramps in 10 s at 2000 rpm (published values).`))));
+  if (s.design) root.append(designPanel(s.design));
+  const plots = panel("Speed, throttle and load per controller");
+  root.append(plots);
+  await loadPlotly();
+  await cruisePlots(plots, run, controllers, "", s.speed_rpm, cfg.band_rpm ?? 5, "plot-cruise-");
+}
+
+// ---- paper ------------------------------------------------------------------------------
+async function renderPaper(root, run) {
+  const s = run.summary || {};
+  const p = s.paper || PAPER_FIGURES;
+  const tm = s.timings_s || {};
+  root.append(panel("Run", tiles([["Elapsed", fmt(s.elapsed_s, 2), "s"], ["Identification", fmt(tm.identification, 2), "s"], ["Validation", fmt(tm.validation, 2), "s"],
+    ["Cruise design", fmt(tm.cruise_design, 2), "s"], ["Cruise runs", fmt(tm.cruise_runs, 2), "s"]])));
+  const idRows = Object.entries(s.identification || {}).map(([m, e]) => ({ attrs: { "data-method": m }, cells: [
+    el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${METHOD_COLORS[m]}` }), ` ${METHOD_NAMES[m] || m}`),
+    { num: e.fit_percent, d: 2, cls: "ours" }, { num: p.identification?.[m]?.fit_percent ?? null, d: 2, cls: "paper" }, { num: e.fit_percent_steps, d: 2 }, { num: e.fit_percent_estimation, d: 2 }] }));
+  const crRows = [];
+  for (const [ramp, per] of Object.entries(s.cruise || {})) for (const [c, e] of Object.entries(per)) {
+    const ref = p.cruise?.[ramp]?.[c];
+    crRows.push({ attrs: { "data-ramp": ramp, "data-controller": c }, cells: [ramp === "ramp_up" ? "Ramp up 10 → 70 Nm" : ramp === "ramp_down" ? "Ramp down 70 → 10 Nm" : ramp,
+      el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${CONTROLLER_COLORS[c]}` }), ` ${CONTROLLER_NAMES[c] || c}`),
+      { num: e.max_deviation_rpm, d: 2, cls: "ours" }, { num: ref?.max_deviation_rpm ?? null, d: 0, cls: "paper" }, { num: e.rmse_rpm, d: 2, cls: "ours" }, { num: ref?.rmse_rpm ?? null, d: 2, cls: "paper" },
+      e.recovered ? { num: e.recovery_time_s, d: 2 } : flag("not recovered", "bad"), { num: e.peak_throttle_deg, d: 2 }] });
+  }
+  root.append(el("div", { class: "two-col" },
+    panel("Identification fit % (held-out chirp): ours vs paper §4", tbl(["Model", "Ours [%]", "Paper [%]", "Ours, held-out steps [%]", "Ours, estimation [%]"], idRows, { id: "paper-ident-table" }),
+      caption(`Paper: ${PAPER_CITE}, §4 (published fit %). TF is ours only (used for the DOB design).`)),
+    panel("Closed-loop validation RMSE: ours vs paper Tables 5–7", rmseTable(s.validation, p.validation, { id: "paper-rmse-table" }), caption(`Paper: ${PAPER_CITE}, Tables 5–7.`))));
+  root.append(panel("Cruise control: ours vs paper Tables 8–9", tbl(["Load", "Controller", "Max dev. ours [rpm]", "Max dev. paper [rpm]", "RMSE ours [rpm]", "RMSE paper [rpm]", "Recovery [s]", "Peak throttle [deg]"], crRows, { id: "paper-cruise-ours" }),
+    caption(`Paper: ${PAPER_CITE}, Tables 8–9 (gain-scheduled PID without / with DOB); "—" where the paper reports no value.`)));
+  if (s.design) root.append(designPanel(s.design));
+  await loadPlotly();
+  const controllers = [...new Set(Object.values(s.cruise || {}).flatMap((per) => Object.keys(per)))];
+  for (const ramp of Object.keys(s.cruise || {})) {
+    const box = panel(`Cruise overlays: ${ramp === "ramp_up" ? "load ramp up 10 → 70 Nm" : ramp === "ramp_down" ? "load ramp down 70 → 10 Nm" : ramp}`);
+    root.append(box);
+    await cruisePlots(box, run, controllers, `${ramp}__`, 2000, 5, `plot-${ramp}-`, ramp === "ramp_up" ? " — ramp up" : ramp === "ramp_down" ? " — ramp down" : "");
+  }
+  if (s.identification_detail?.methods) {
+    const det = s.identification_detail;
+    const board = panel("Identification model board (5 deg / 2000 rpm)", modelBoard(det, { id: "paper-board" }), el("div", { class: "plot-grid" }, Object.keys(det.held_out_traces || {}).map((k) => chart(`plot-paper-held-${k}`))));
+    root.append(board);
+    for (const k of Object.keys(det.held_out_traces || {})) await heldOutPlot(document.getElementById(`plot-paper-held-${k}`), det, k);
+    await modelAnalysis(root, det, "paper-");
+  }
+}
+
+const RENDERERS = { identification: renderIdentification, validation: renderValidation, cruise: renderCruise, paper: renderPaper };
+
+/** Render the result panels of a finished study run into `root`; sets window.studyView for tests. */
+export async function renderStudy(root, run) {
+  window.studyView = { id: run.id, kind: run.kind, rendered: false };
+  root.replaceChildren();
+  if (run.status !== "succeeded") {
+    root.append(el("div", { class: "panel" }, el("p", { class: run.status === "failed" ? "form-error" : "muted", text: `The run ${run.status}${run.reason ? `: ${run.reason}` : "."} No results to show.` })));
+    window.studyView.rendered = true;
+    return;
+  }
+  await RENDERERS[run.kind](root, run);
+  window.studyView.rendered = true;
+  window.studyView.plots = root.querySelectorAll(".js-plotly-plot").length;
+}
