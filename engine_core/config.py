@@ -8,6 +8,7 @@ physical envelope; :func:`parse_run_config` turns any validation failure into a
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Literal
 
 import pydantic
@@ -415,6 +416,12 @@ class ValidationConfig(RunBase):
     plant: PlantConfig = Field(default_factory=PlantConfig)
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
 
+    @model_validator(mode="after")
+    def _something_to_run(self) -> ValidationConfig:
+        if not self.sequences and not self.user_steps:
+            raise ValueError("user_steps are needed when sequences is empty: nothing to validate")
+        return self
+
 
 class PaperConfig(RunBase, CruiseDesignConfig):
     """The paper's whole pipeline with its settings, in one run."""
@@ -458,6 +465,12 @@ def config_error_from_pydantic(doc: Any, exc: pydantic.ValidationError) -> Confi
         tag = str(ctx.get("discriminator", "kind")).strip("'")
         path = f"{path}.{tag}" if path else tag
         msg = f"unknown value {ctx.get('tag')!r}; allowed: {ctx.get('expected_tags')}"
+    elif err["type"] == "value_error":
+        # Model validators start their message with the offending field's (dotted) name.
+        msg = msg.removeprefix("Value error, ")
+        named = re.match(r"([a-z][a-z0-9_]*(?:\.[a-z0-9_]+)+|[a-z][a-z0-9]*_[a-z0-9_]*) ", msg)
+        if named:
+            path = f"{path}.{named.group(1)}" if path else named.group(1)
     elif err["type"] == "union_tag_not_found":
         tag = str(err.get("ctx", {}).get("discriminator", "type")).strip("'")
         path = f"{path}.{tag}" if path else tag

@@ -83,7 +83,7 @@ def execute(
     if isinstance(config, IdentificationConfig):
         return _execute_identification(config, on_progress=on_progress, should_cancel=should_cancel)
     if isinstance(config, ValidationConfig | CruiseConfig | PaperConfig):
-        return _execute_study(config, on_progress=on_progress)
+        return _execute_study(config, on_progress=on_progress, should_cancel=should_cancel)
     if not isinstance(config, BenchConfig):
         raise ConfigError("kind", f"{config.kind!r} runs are interactive; use engine_core.live.LiveSession")
 
@@ -120,13 +120,20 @@ def _execute_identification(
     )
 
 
-def _execute_study(config: ValidationConfig | CruiseConfig | PaperConfig, *, on_progress: ProgressCallback | None) -> RunOutcome:
+def _execute_study(
+    config: ValidationConfig | CruiseConfig | PaperConfig,
+    *,
+    on_progress: ProgressCallback | None,
+    should_cancel: CancelCheck | None,
+) -> RunOutcome:
     from engine_core import studies
     from engine_core.errors import EngineCoreError
 
     study = {"validation": studies.validation_study, "cruise": studies.cruise_study, "paper": studies.paper_study}[config.kind]
     try:
-        summary, channels, units, models = study(config, on_progress)  # type: ignore[operator]
+        summary, channels, units, models = study(config, on_progress, should_cancel)  # type: ignore[operator]
+    except studies.StudyCancelled as exc:
+        return RunOutcome(status="cancelled", reason=f"cancelled by request during: {exc}", channels={}, units={})
     except EngineCoreError as exc:
         return RunOutcome(status="failed", reason=str(exc), channels={}, units={})
     if on_progress is not None:

@@ -21,6 +21,11 @@ from engine_core.identification.experiment import run_identification
 from engine_core.units import unit_from_name
 
 Progress = Callable[[float, str], None] | None
+CancelCheck = Callable[[], bool] | None
+
+
+class StudyCancelled(Exception):
+    """Raised between stages when the caller asked to cancel."""
 StudyResult = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str], list[dict[str, Any]]]
 
 #: The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5-9).
@@ -40,7 +45,9 @@ PAPER_FIGURES: dict[str, Any] = {
 }
 
 
-def _tick(progress: Progress, f: float, msg: str) -> None:
+def _tick(progress: Progress, f: float, msg: str, should_cancel: CancelCheck = None) -> None:
+    if should_cancel is not None and should_cancel():
+        raise StudyCancelled(msg)
     if progress is not None:
         progress(f, msg)
 
@@ -68,7 +75,7 @@ def _overlay_channels(overlays: dict[str, dict[str, np.ndarray]]) -> dict[str, n
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def validation_study(cfg: ValidationConfig, progress: Progress = None) -> StudyResult:
+def validation_study(cfg: ValidationConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
     """Identify SS / NARX / HW at the operating point, then validate each in the torque loop."""
     if cfg.model_ids and not cfg.models:
         raise ConfigError("model_ids", "stored models are resolved by the run history; submit this run through the REST API")
@@ -83,10 +90,10 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None) -> StudyR
         model_docs: list[dict[str, Any]] = []
         throttle, ident = ops.pop(), {"methods": {}, "source": "stored models"}
     else:
-        _tick(progress, 0.05, "identifying models")
+        _tick(progress, 0.05, "identifying models", should_cancel)
         models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg)
         throttle = cfg.throttle_deg
-    _tick(progress, 0.5, "running the torque loops")
+    _tick(progress, 0.5, "running the torque loops", should_cancel)
     val = validate_models(cfg, models, throttle)
     summary = {"rmse": val["rmse"], "pi": val["pi"], "sequences": val["sequences"], "pre_roll_s": val["pre_roll_s"],
                "identification": ident["methods"], "model_ids": list(cfg.model_ids), "operating_throttle_deg": throttle}
@@ -100,7 +107,7 @@ def _design_doc(design: CruiseDesign) -> dict[str, Any]:
 
 
 def _cruise_runs(design: CruiseDesign, controllers: list[str], loads: dict[str, Any], duration_s: float, seed: int, band_rpm: float,
-                 progress: Progress, f0: float, f1: float) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+                 progress: Progress, f0: float, f1: float, should_cancel: CancelCheck = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     metrics: dict[str, Any] = {}
     channels: dict[str, np.ndarray] = {}
     n_total = len(controllers) * len(loads)
@@ -108,7 +115,7 @@ def _cruise_runs(design: CruiseDesign, controllers: list[str], loads: dict[str, 
     for load_name, load in loads.items():
         metrics[load_name] = {}
         for kind in controllers:
-            _tick(progress, f0 + (f1 - f0) * k / n_total, f"cruise {load_name}: {kind}")
+            _tick(progress, f0 + (f1 - f0) * k / n_total, f"cruise {load_name}: {kind}", should_cancel)
             res, m = simulate_cruise(design, kind, load, duration_s=duration_s, seed=seed, band_rpm=band_rpm)
             metrics[load_name][kind] = m
             prefix = f"{load_name}__{kind}__" if len(loads) > 1 else f"{kind}__"
@@ -126,32 +133,39 @@ def _units_of(channels: dict[str, np.ndarray]) -> dict[str, str]:
     return {k: unit_from_name(k) for k in channels}
 
 
-def cruise_study(cfg: CruiseConfig, progress: Progress = None) -> StudyResult:
+def _design_progress(progress: Progress, should_cancel: CancelCheck, f0: float, f1: float) -> Callable[[float, str], None]:
+    def report(fraction: float, message: str) -> None:
+        _tick(progress, f0 + (f1 - f0) * fraction, message, should_cancel)
+
+    return report
+
+
+def cruise_study(cfg: CruiseConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
     """Design the scheduled controllers and run each requested controller against the load."""
-    _tick(progress, 0.02, "identifying the scheduling points and tuning")
-    design = design_cruise(cfg, seed=cfg.seed)
-    metrics, channels = _cruise_runs(design, list(cfg.controllers), {"run": cfg.load}, cfg.duration_s, cfg.seed, cfg.band_rpm, progress, 0.4, 1.0)
+    design = design_cruise(cfg, seed=cfg.seed, progress=_design_progress(progress, should_cancel, 0.02, 0.5))
+    metrics, channels = _cruise_runs(design, list(cfg.controllers), {"run": cfg.load}, cfg.duration_s, cfg.seed, cfg.band_rpm,
+                                     progress, 0.5, 1.0, should_cancel)
     summary = {"design": _design_doc(design), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm}
     models = [{"name": f"ss @ {p.throttle_deg:g} deg (cruise design)", "method": "ss", "model": p.ss_model.to_dict()} for p in design.points]
     return summary, channels, _units_of(channels), models
 
 
-def paper_study(cfg: PaperConfig, progress: Progress = None) -> StudyResult:
+def paper_study(cfg: PaperConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
     """The whole pipeline with the paper's settings; the summary is shaped as documented in the README."""
     t0 = time.perf_counter()
-    _tick(progress, 0.02, "identification at 5 deg / 2000 rpm")
+    _tick(progress, 0.02, "identification at 5 deg / 2000 rpm", should_cancel)
     models, ident, model_docs = identify_models(cfg, ["ss", "narx", "hw", "tf"], 5.0)
     t1 = time.perf_counter()
-    _tick(progress, 0.2, "closed-loop validation")
+    _tick(progress, 0.2, "closed-loop validation", should_cancel)
     loop_models = {m: models[m] for m in ("ss", "narx", "hw")}
     val = validate_models(ValidationConfig(kind="validation", plant=cfg.plant, noise=cfg.noise, seed=cfg.seed), loop_models, 5.0)
     t2 = time.perf_counter()
-    _tick(progress, 0.3, "cruise design")
-    design = design_cruise(cfg, seed=cfg.seed, identified={5.0: (models["ss"], models["tf"], ident)})
+    design = design_cruise(cfg, seed=cfg.seed, identified={5.0: (models["ss"], models["tf"], ident)},
+                           progress=_design_progress(progress, should_cancel, 0.3, 0.5))
     t3 = time.perf_counter()
     controllers = ["fixed_pid", "gain_scheduled", "gain_scheduled_dob", "gain_scheduled_dob_measured"]
     metrics, channels = _cruise_runs(design, controllers, {"ramp_up": PAPER_RAMP_UP, "ramp_down": PAPER_RAMP_DOWN}, 30.0, cfg.seed, 5.0,
-                                     progress, 0.5, 1.0)
+                                     progress, 0.5, 1.0, should_cancel)
     t4 = time.perf_counter()
     summary = {
         "identification": {m: {"fit_percent": e["fit_percent_chirp"], "fit_percent_steps": e["fit_percent_steps"],

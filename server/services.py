@@ -379,9 +379,19 @@ class RunService:
             summary=fields["summary"],
             events=events,
             models=models,
-            channels=_CHANNEL_INFOS if has_signals else [],
+            channels=self._channel_infos(fields) if has_signals else [],
             live=live,
         )
+
+    def _channel_infos(self, fields: dict[str, Any]) -> builtins.list[S.ChannelInfo]:
+        """The run's own stored channels with units; the bench's while it is still running."""
+        if not fields["signals_file"]:
+            return _CHANNEL_INFOS if fields["kind"] in ("bench", "live") else []
+        try:
+            names = self.store.names(fields["signals_file"])
+        except FileNotFoundError:
+            return []
+        return [S.ChannelInfo(name=n, unit=u) for n, u in channel_units([n for n in names if n != "time_s"]).items()]
 
     def get(self, run_id: str) -> S.RunPublic:
         """One run in full."""

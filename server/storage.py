@@ -58,6 +58,19 @@ class SignalStore:
         self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
         self._cache_runs = cache_runs
         self._lock = threading.Lock()
+        self._names: dict[str, tuple[str, ...]] = {}
+
+    def names(self, file_name: str) -> tuple[str, ...]:
+        """Channel names of one stored run (reads only the archive's directory; cached)."""
+        with self._lock:
+            hit = self._names.get(file_name)
+        if hit is not None:
+            return hit
+        with np.load(self.directory / file_name) as npz:
+            names = tuple(n for n in npz.files)
+        with self._lock:
+            self._names[file_name] = names
+        return names
 
     def load(self, file_name: str) -> dict[str, np.ndarray]:
         """All channels of one stored run."""
@@ -77,4 +90,5 @@ class SignalStore:
     def delete(self, file_name: str) -> None:
         with self._lock:
             self._cache.pop(file_name, None)
+            self._names.pop(file_name, None)
         (self.directory / file_name).unlink(missing_ok=True)

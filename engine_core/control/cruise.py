@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -119,18 +120,24 @@ def design_cruise(
     *,
     seed: int = 0,
     identified: dict[float, tuple[IdentifiedModel, IdentifiedModel, dict[str, Any]]] | None = None,
+    progress: Callable[[float, str], None] | None = None,
 ) -> CruiseDesign:
     """Identify, tune and schedule (see the module docstring).
 
     ``identified`` maps throttles already identified (SS model, TF model, summary) so a
-    pipeline that has them does not identify twice.
+    pipeline that has them does not identify twice; ``progress(fraction, message)`` is
+    called before each point (it may raise to abort).
     """
     t0 = time.perf_counter()
     pts = sorted(set([*cfg.schedule_throttle_deg, cfg.fixed_throttle_deg]))
     known = dict(identified or {})
     for j, a in enumerate(pts):
+        if progress is not None:
+            progress(0.8 * j / len(pts), f"identifying the {a:g} deg scheduling point")
         if a not in known:
             known[a] = _identify_point(cfg, a, seed + j)
+    if progress is not None:
+        progress(0.8, "tuning the PIDs and observers")
     t1 = time.perf_counter()
     shaft = cfg.plant.to_params().shaft
     tuned_at = {a: tune_pid(SpeedLoopPlant.from_model(known[a][0], shaft, cfg.speed_filter_hz), ms_max=cfg.ms_max, derivative=cfg.derivative)

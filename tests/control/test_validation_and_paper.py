@@ -102,3 +102,20 @@ def test_paper_run_prints_the_documented_json(tmp_path: Path) -> None:
         assert doc["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"] < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"]
         assert doc["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"] < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"]
     assert doc["elapsed_s"] > 0.0
+
+
+def test_study_runs_report_progress_and_honour_cancel() -> None:
+    from engine_core.config import CruiseConfig
+
+    seen: list[tuple[float, str]] = []
+    calls = {"n": 0}
+
+    def cancel_after_design() -> bool:
+        calls["n"] += 1
+        return any(msg.startswith("cruise") for _, msg in seen)
+
+    out = execute(CruiseConfig(controllers=["gain_scheduled", "gain_scheduled_dob"]), on_progress=lambda f, m: seen.append((f, m)),
+                  should_cancel=cancel_after_design)
+    assert out.status == "cancelled" and "cruise" in out.reason
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and any("scheduling point" in m for _, m in seen)

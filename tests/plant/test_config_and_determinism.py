@@ -35,8 +35,8 @@ def test_same_config_and_seed_give_identical_results() -> None:
         ({"throttle": {"type": "chirp", "end_hz": 600.0}}, "throttle.end_hz", "500"),
         ({"duration_s": float("nan")}, "duration_s", "finite"),
         ({"duration_s": 5000.0}, "duration_s", "maximum run duration"),
-        ({"throttle": {"type": "chirp", "offset_deg": 1.0, "amplitude_deg": 2.0}}, "throttle", "0-90"),
-        ({"limits": {"overspeed_warning_rpm": 6500.0}}, "limits", "below"),
+        ({"throttle": {"type": "chirp", "offset_deg": 1.0, "amplitude_deg": 2.0}}, "throttle.offset_deg", "0-90"),
+        ({"limits": {"overspeed_warning_rpm": 6500.0}}, "limits.overspeed_warning_rpm", "below"),
         ({"dyno": {"mode": "brake"}}, "dyno.mode", "speed"),
         ({"bogus": 1}, "bogus", "not permitted"),
     ],
@@ -54,3 +54,19 @@ def test_unknown_kind_is_rejected() -> None:
     assert exc.value.field == "kind"
     assert "bench" in exc.value.message
     assert isinstance(exc.value, ValueError)
+
+
+@pytest.mark.parametrize(
+    ("doc", "field", "fragment"),
+    [
+        ({"kind": "identification", "decimate_to_hz": 20.0}, "excitation.end_hz", "0.4 x decimate_to_hz"),
+        ({"kind": "validation", "sequences": []}, "user_steps", "nothing to validate"),
+        ({"kind": "cruise", "schedule_throttle_deg": [5.0, 3.0]}, "schedule_throttle_deg", "increase"),
+        ({"kind": "cruise", "load": {"type": "constant", "torque_nm": 120.0}}, "load", "94.5"),
+    ],
+)
+def test_cross_field_errors_name_the_field(doc: dict, field: str, fragment: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config(doc)
+    assert exc.value.field == field
+    assert fragment in exc.value.message

@@ -20,6 +20,8 @@ def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
     # Signals of a non-bench kind: its own channels, with units from their names.
     sig = client.get(f"/api/runs/{run['id']}/signals", params={"channels": "torque_reconstructed_nm,ss_simulated_nm", "max_points": 500}).json()
     assert sig["units"] == {"torque_reconstructed_nm": "Nm", "ss_simulated_nm": "Nm"}
+    listed = {c["name"]: c["unit"] for c in client.get(f"/api/runs/{run['id']}").json()["channels"]}
+    assert listed["torque_reconstructed_nm"] == "Nm" and listed["speed_error_rpm"] == "rpm" and "time_s" not in listed
 
     v = client.post("/api/runs", json={"kind": "validation", "model_ids": [m["id"] for m in models], "sequences": ["63_64_nm"]})
     assert v.status_code == 201, v.text
