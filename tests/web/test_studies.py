@@ -86,6 +86,7 @@ def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     assert n_traces(page, "plot-resid-auto") == 4 + 2  # four models + the ±band
     shot(page, screenshots, "identify-results-1280")
     # the run view (history deep link) renders the same panels
+    page.evaluate("window.studyView = null")  # the kind page showed this run too: wait for the run view's own render
     page.goto(f"/#/runs/{run_id}")
     page.wait_for_function(f"window.studyView && window.studyView.id === {run_id!r} && window.studyView.rendered", timeout=TIMEOUT_MS)
     expect(page.locator("#model-board tbody tr")).to_have_count(4)
