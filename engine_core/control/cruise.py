@@ -66,6 +66,7 @@ class CruiseDesign:
     observers: dict[str, tuple[ObserverDesign, ...]]
     observer_ms: dict[str, list[float]]
     elapsed_s: dict[str, float] = field(default_factory=dict)
+    loop_bode: list[dict[str, dict[str, list[float]]]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready table of the design (gains, margins, Ms, poles, observer)."""
@@ -80,6 +81,7 @@ class CruiseDesign:
                     "ss_zeros": p.identification["methods"]["ss"].get("zeros"),
                     "ms_with_dob_single": self.observer_ms["single"][j],
                     "ms_with_dob_scheduled": self.observer_ms["scheduled"][j],
+                    "loop_bode": self.loop_bode[j] if self.loop_bode else None,
                 }
                 for j, p in enumerate(self.points)
             ],
@@ -163,8 +165,24 @@ def design_cruise(
             c_eq = combined_loop_response(plant.response(w), pid_response(p.gains, w), obs, w)
             ms.append(analyse_loop(plant, c_eq, w, None).ms)
         observer_ms[name] = ms
+    loop_bode = []
+    for p, obs in zip(points, observers[cfg.dob.model], strict=True):
+        plant = SpeedLoopPlant.from_model(p.ss_model, shaft, cfg.speed_filter_hz)
+        w = np.geomspace(1e-1, plant.max_frequency_rad_s, 160)
+        c = pid_response(p.gains, w)
+        loop_bode.append({"pid": _bode(plant.response(w) * c, w),
+                          "pid_dob": _bode(plant.response(w) * combined_loop_response(plant.response(w), c, obs, w), w)})
     elapsed = {"identification_s": t1 - t0, "tuning_s": t2 - t1, "total_s": time.perf_counter() - t0}
-    return CruiseDesign(cfg, tuple(points), schedule, fixed.gains, fixed.report, observers, observer_ms, elapsed)
+    return CruiseDesign(cfg, tuple(points), schedule, fixed.gains, fixed.report, observers, observer_ms, elapsed, loop_bode)
+
+
+def _bode(response: np.ndarray, omega: np.ndarray) -> dict[str, list[float]]:
+    """Bode data of a loop's frequency response (rounded for storage)."""
+    return {
+        "frequency_hz": np.round(omega / (2.0 * np.pi), 6).tolist(),
+        "magnitude_db": np.round(20.0 * np.log10(np.maximum(np.abs(response), 1e-300)), 4).tolist(),
+        "phase_deg": np.round(np.degrees(np.unwrap(np.angle(response))), 3).tolist(),
+    }
 
 
 def balance_throttle_deg(params: BenchParams, speed_rpm: float, load_nm: float) -> float:
