@@ -7,6 +7,7 @@ numbers and plots are rendered (and, where the paper publishes figures, shown be
 from __future__ import annotations
 
 import re
+import time
 
 from playwright.sync_api import expect
 
@@ -16,6 +17,7 @@ NUM = re.compile(r"^-?\d+(\.\d+)?$")
 
 
 def shot(page, screenshots, name: str) -> None:
+    page.evaluate("window.scrollTo(0, 0)")  # the sticky header would otherwise be drawn mid-page in a full-page shot
     page.screenshot(path=str(screenshots / f"{name}.png"), full_page=True)
 
 
@@ -44,11 +46,12 @@ def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     end_hz = page.locator("[data-field='excitation.end_hz']")
     end_hz.locator("input").fill("45")
     expect(end_hz.locator(".field-error")).to_contain_text("0.4")
-    # the server's model-level 422 (field "<root>") names excitation.end_hz in its message: shown next to that field
+    # the server's cross-field 422 names excitation.end_hz as its field: shown next to that field
     page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
     with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
         page.click("#kind-run")
     assert resp.value.status == 422
+    assert resp.value.json()["error"]["field"] == "excitation.end_hz"
     expect(end_hz.locator(".field-error")).to_contain_text("40 Hz")
     page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = false")
     errors[:] = [e for e in errors if "422" not in e]
@@ -92,6 +95,13 @@ def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     expect(page.locator("#model-board tbody tr")).to_have_count(4)
     assert n_traces(page, "plot-ident-est") == 5
     shot(page, screenshots, "run-view-identification")
+    # "Validate these models" opens Validate with this run's SS / NARX / HW models picked
+    page.click("#validate-these")
+    page.wait_for_function("window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS)
+    expect(page.locator("[data-field='model_source'] select")).to_have_value("stored")
+    picked = page.locator("[data-field='model_ids'] tbody input:checked")
+    expect(picked).to_have_count(3)
+    expect(page.locator("[data-field='model_ids'] .field-error")).to_be_empty()
 
 
 def test_validation_rmse_table(page_and_errors, screenshots):
@@ -139,6 +149,112 @@ def test_validation_rmse_table(page_and_errors, screenshots):
     shot(page, screenshots, "validate-results-1280")
 
 
+def _post_run(page, doc: dict) -> str:
+    r = page.request.post("/api/runs", data=doc)
+    assert r.ok, r.text()
+    return r.json()["id"]
+
+
+def _wait_run(page, run_id: str, timeout_s: float = 60.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = page.request.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return run
+        time.sleep(0.25)
+    raise AssertionError(f"run {run_id} did not finish in {timeout_s} s")
+
+
+def test_validate_stored_models(page_and_errors, screenshots):
+    page, errors = page_and_errors
+    # two short identifications in parallel (the server has 2 workers): SS + HW at 5 deg, SS at 8 deg
+    at5 = _post_run(page, {"kind": "identification", "label": "ui stored ss+hw 5 deg", "throttle_deg": 5, "methods": ["ss", "hw"], "excitation": {"duration_s": 8}})
+    at8 = _post_run(page, {"kind": "identification", "label": "ui stored ss 8 deg", "throttle_deg": 8, "methods": ["ss"], "excitation": {"duration_s": 8}})
+    assert _wait_run(page, at5)["status"] == "succeeded"
+    assert _wait_run(page, at8)["status"] == "succeeded"
+    models5 = {m["name"].split(" @ ")[0]: m for m in page.request.get(f"/api/models?run_id={at5}").json()["items"]}
+    models8 = page.request.get(f"/api/models?run_id={at8}").json()["items"]
+    ss5, hw5, ss8 = models5["ss"]["id"], models5["hw"]["id"], models8[0]["id"]
+
+    page.goto("/#/validate")
+    page.wait_for_function("window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 3", timeout=TIMEOUT_MS)
+    picker = page.locator("[data-field='model_ids']")
+    expect(picker).to_be_hidden()
+    page.select_option("[data-field='model_source'] select", "stored")
+    expect(picker).to_be_visible()
+    expect(page.locator("[data-field='throttle_deg']")).to_be_hidden()
+    expect(page.locator("[data-field='methods']")).to_be_hidden()
+    # every stored model, newest first
+    listed = page.request.get("/api/models?limit=100").json()["items"]
+    shown = picker.locator("tbody tr").evaluate_all("rows => rows.map(r => r.dataset.value)")
+    assert shown == [m["id"] for m in listed], (shown, listed)
+    stamps = [m["created_at"] for m in listed]
+    assert stamps == sorted(stamps, reverse=True), stamps
+    expect(picker.locator(f"tr[data-value='{ss5}'] a")).to_have_attribute("href", f"#/runs/{at5}")
+    box = lambda mid: picker.locator(f"tr[data-value='{mid}'] input[type=checkbox]")  # noqa: E731
+    err = picker.locator(".field-error")
+    # two SS models: one per type
+    box(ss5).check()
+    box(ss8).check()
+    expect(err).to_contain_text("one model per type")
+    # models of two operating points
+    box(ss5).uncheck()
+    box(hw5).check()
+    expect(err).to_contain_text("different operating points")
+    shot(page, screenshots, "validate-stored-picker-error")
+    # the server checks it too (while running): the failed run's reason is placed next to the picker
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
+    page.click("#kind-run")
+    page.wait_for_function("window.kindView.status === 'failed'", timeout=TIMEOUT_MS)
+    expect(err).to_contain_text("different operating points")
+    expect(page.locator("#kind-results")).to_contain_text("failed")
+    page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = false")
+    box(ss8).uncheck()
+    box(ss5).check()
+    expect(err).to_be_empty()
+    page.uncheck("[data-field='sequences'] input[value='full_range']")
+    page.uncheck("[data-field='sequences'] input[value='63_64_nm']")
+    fill(page, "label", "ui validation of stored models")
+
+    # an unknown id (e.g. a model listed before it vanished): the server's 422 names model_ids.<k>, shown next to the picker
+    page.evaluate("""() => {
+      const body = document.querySelector("[data-field='model_ids'] tbody");
+      const tr = body.querySelector("tr").cloneNode(true);
+      tr.dataset.value = "no-such-model";
+      const cb = tr.querySelector("input"); cb.value = "no-such-model"; cb.checked = true;
+      tr.querySelector("td:nth-child(2)").textContent = "ghost model";
+      body.append(tr);
+    }""")
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#kind-run")
+    assert resp.value.status == 422
+    assert resp.value.json()["error"]["field"] == "model_ids.2"
+    expect(err).to_contain_text("no stored model with id 'no-such-model'", ignore_case=True)
+    expect(err).to_contain_text("ghost model")
+    expect(picker.locator("tr.row-invalid")).to_have_count(1)
+    shot(page, screenshots, "validate-stored-unknown-id")
+    errors[:] = [e for e in errors if "422" not in e]
+    page.evaluate("document.querySelector(\"[data-field='model_ids'] tr[data-value='no-such-model']\").remove()")
+
+    with page.expect_request(lambda r: r.url.endswith("/api/runs") and r.method == "POST") as req:
+        page.click("#kind-run")
+    sent = req.value.post_data_json
+    assert sorted(sent["model_ids"]) == sorted([ss5, hw5]) and "methods" not in sent and "model_source" not in sent
+    wait_results(page)
+    expect(page.locator("#rmse-table tbody tr")).to_have_count(2)
+    for m in ("ss", "hw"):
+        text = page.locator(f"#rmse-table tr[data-seq='60_74_nm'][data-method='{m}'] td.ours").inner_text()
+        assert NUM.match(text) and float(text) < 20.0, (m, text)
+    note = page.locator("#stored-models-note")
+    expect(note).to_contain_text("Stored models validated (2)")
+    expect(note).to_contain_text(models5["hw"]["name"])
+    expect(note.locator(f"li[data-model='{ss5}'] a")).to_have_attribute("href", f"#/runs/{at5}")
+    expect(page.locator("#validation-board")).to_have_count(0)
+    expect(page.locator(".study-tiles").first).to_contain_text("Operating throttle")
+    assert n_traces(page, "plot-seq-60_74_nm") == 4
+    shot(page, screenshots, "validate-stored-results-1280")
+
+
 def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     page, _ = page_and_errors
     page.goto("/#/cruise")
@@ -166,6 +282,16 @@ def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     assert page.evaluate("document.getElementById('plot-cruise-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 2
     assert n_traces(page, "plot-cruise-throttle_command_deg") == 2
     assert n_traces(page, "plot-cruise-load_torque_nm") == 2
+    # the loop Bode: per scheduling point one PID trace (solid) and one PID + DOB trace (dotted), magnitude and phase
+    n_points = 3
+    mag = page.evaluate("document.getElementById('cruise-loop-bode').data.filter(t => (t.yaxis || 'y') === 'y').map(t => t.line.dash)")
+    phase = page.evaluate("document.getElementById('cruise-loop-bode').data.filter(t => t.yaxis === 'y2').length")
+    assert len(mag) == 2 * n_points and phase == 2 * n_points, (mag, phase)
+    assert mag.count("solid") == n_points and mag.count("dot") == n_points, mag
+    assert page.evaluate("document.getElementById('cruise-loop-bode').layout.xaxis2.type") == "log"
+    assert page.evaluate("document.getElementById('cruise-loop-bode').layout.shapes.some(s => s.y0 === 0 && s.yref === 'y')")
+    page.locator("#cruise-loop-bode").scroll_into_view_if_needed()
+    page.locator("#cruise-loop-bode").screenshot(path=str(screenshots / "cruise-loop-bode.png"))
     shot(page, screenshots, "cruise-results-1280")
 
 
@@ -185,4 +311,8 @@ def test_paper_run_tables_beside_paper(wide_page, screenshots):
     assert page.evaluate("document.getElementById('plot-ramp_up-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 4
     assert n_traces(page, "plot-ramp_down-throttle_command_deg") == 4
     expect(page.locator(".study-tiles").first).to_contain_text("Elapsed")
+    n_points = page.locator("#design-table tbody tr:not(.row-fixed)").count()
+    assert n_points >= 1
+    assert n_traces(page, "paper-loop-bode") == 4 * n_points  # (PID, PID + DOB) x (magnitude, phase)
+    page.locator("#paper-loop-bode").screenshot(path=str(screenshots / "paper-loop-bode.png"))
     shot(page, screenshots, "paper-results-1920")

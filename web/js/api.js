@@ -65,6 +65,7 @@ export const api = {
     }),
   exportUrl: (id, fmt) => `/api/runs/${encodeURIComponent(id)}/export.${fmt}`,
   listModels: (query) => request("GET", "/api/models", { query }),
+  getModel: (id) => request("GET", `/api/models/${encodeURIComponent(id)}`),
   // live sessions
   lease: (id, token) => request("POST", `/api/runs/${encodeURIComponent(id)}/lease`,
     { headers: token ? { "X-Lease-Token": token } : {} }),

@@ -5,7 +5,7 @@
 import { api } from "./api.js";
 import { el, fmt, fmtDate, buildForm, humanize, statusBadge, nest, progressBar, toast } from "./ui.js";
 import { plotChannels, loadPlotly } from "./charts.js";
-import { renderStudy, PAPER_RAMPS, CONTROLLER_NAMES } from "./studies.js";
+import { renderStudy, PAPER_RAMPS, CONTROLLER_NAMES, METHOD_SHORT, METHOD_COLORS } from "./studies.js";
 import { setStatus } from "./app.js";
 
 const NYQ = 500;
@@ -101,9 +101,14 @@ const PAGES = {
     intro: "Closed-loop validation (paper §5, Fig. 15): SS / NARX / HW models are identified at the operating point, then each replaces the engine in a torque PI loop that drives the throttle; its torque is compared with the bench engine's on the paper's reference sequences and your own steps.",
     specs: (f) => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
-      { path: "throttle_deg", label: "Identification throttle", unit: "deg", type: "number", min: 1, max: 30, value: 5, step: 0.5 },
+      { path: "model_source", label: "Models", type: "select", wide: true, value: "identify",
+        options: [["identify", "Identify new models at the operating point"], ["stored", "Stored models (identified by earlier runs)"]] },
+      { path: "throttle_deg", label: "Identification throttle", unit: "deg", type: "number", min: 1, max: 30, value: 5, step: 0.5, show: identifyNew },
       { path: "speed_rpm", label: "Speed", unit: "rpm", type: "number", min: 800, max: 3500, value: 2000, step: 50 },
-      { path: "methods", label: "Models", type: "checks", wide: true, value: ["ss", "narx", "hw"], options: [["ss", "State space"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"]], check: CHECK_AT_LEAST_ONE("model") },
+      { path: "methods", label: "Model types", type: "checks", wide: true, value: ["ss", "narx", "hw"], options: [["ss", "State space"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"]], check: CHECK_AT_LEAST_ONE("model"), show: identifyNew },
+      { path: "model_ids", label: "Stored models (up to 3, one per model type, one operating point)", type: "picker", wide: true, show: (v) => !identifyNew(v),
+        columns: ["Model", "Type", "Operating point", "Run", "Created"], empty: "No stored models yet: run an identification first.",
+        check: checkStoredModels },
       { path: "sequences", label: "Reference sequences", type: "checks", value: ["full_range", "60_74_nm", "63_64_nm"], wide: true,
         options: [["full_range", "Full range"], ["60_74_nm", "60 → 74 Nm"], ["63_64_nm", "63 → 64 Nm"]],
         check: (v) => (v.length || f().val("user_steps").length ? "" : "choose a sequence or add user steps") },
@@ -114,7 +119,14 @@ const PAGES = {
       { path: "user_steps", label: "User torque steps", type: "pairs", wide: true, value: [], empty: "optional: (time after pre-roll, torque reference) pairs, each held to the next",
         columns: [{ label: "Time", unit: "s", min: 0, max: 86400, step: 0.5 }, { label: "Torque", unit: "Nm", min: 0, max: 200, step: 1 }] },
     ],
-    build: (v) => nest(v),
+    build: (v) => {
+      const x = { ...v };
+      if (identifyNew(x)) delete x.model_ids;
+      else { delete x.throttle_deg; delete x.methods; }
+      delete x.model_source;
+      return nest(x);
+    },
+    mount: mountModelPicker,
   },
   cruise: {
     kind: "cruise", title: "Cruise",
@@ -173,6 +185,61 @@ const PAGES = {
     build: (v) => nest(v),
   },
 };
+
+// ---- stored-model picker (Validate) ----
+const identifyNew = (v) => v.model_source !== "stored";
+const VALIDATABLE = ["ss", "narx", "hw"];
+const storedModels = new Map(); // id -> {id, run_id, name, created_at, method, throttle_deg, speed_rpm}
+
+/** Model type and operating point read from a stored model's name ("hw @ 5 deg / 2000 rpm", "ss @ 3 deg (cruise design)"); null where the name does not say. */
+export function parseModelName(name) {
+  const m = /^\s*([a-z]+)\s*@\s*(-?[\d.]+)\s*deg(?:\s*\/\s*([\d.]+)\s*rpm)?/i.exec(String(name || ""));
+  if (!m) return { method: null, throttle_deg: null, speed_rpm: null };
+  return { method: m[1].toLowerCase(), throttle_deg: Number(m[2]), speed_rpm: m[3] ? Number(m[3]) : null };
+}
+
+function checkStoredModels(ids) {
+  if (!ids.length) return "choose at least one stored model";
+  if (ids.length > 3) return `choose at most 3 models (${ids.length} chosen)`;
+  const picked = ids.map((id) => storedModels.get(id)).filter(Boolean);
+  const wrongKind = picked.filter((m) => m.method && !VALIDATABLE.includes(m.method));
+  if (wrongKind.length) return `${wrongKind.map((m) => m.name).join(", ")}: only SS, NARX and HW models can be validated`;
+  const byMethod = {};
+  for (const m of picked) if (m.method) (byMethod[m.method] ??= []).push(m);
+  const dup = Object.entries(byMethod).find(([, ms]) => ms.length > 1);
+  if (dup) return `choose one model per type: ${dup[1].length} ${METHOD_SHORT[dup[0]] || dup[0]} models are chosen (${dup[1].map((m) => m.name).join("; ")})`;
+  const ops = [...new Set(picked.filter((m) => m.throttle_deg !== null).map((m) => m.throttle_deg))];
+  if (ops.length > 1) return `the models come from different operating points (${ops.sort((a, b) => a - b).map((o) => `${o} deg`).join(", ")}): choose models of one operating point`;
+  return "";
+}
+
+async function mountModelPicker(form, query) {
+  const wrap = form.byPath.get("model_ids");
+  const box = wrap._input;
+  const preset = (query.get("models") || "").split(",").filter(Boolean);
+  if (preset.length) { form.byPath.get("model_source")._input.value = "stored"; form.refresh(); }
+  try {
+    const list = await api.listModels({ limit: 100 });
+    storedModels.clear();
+    const items = list.items.map((m) => {
+      const info = { ...m, ...parseModelName(m.name) };
+      storedModels.set(m.id, info);
+      const disabled = info.method && !VALIDATABLE.includes(info.method) ? `${METHOD_SHORT[info.method] || info.method} models are not validated in the torque loop (SS, NARX and HW are)` : "";
+      return { value: m.id, title: `${m.name} (model ${m.id})`, disabled, cells: [
+        el("span", { class: "model-name", text: m.name || m.id }),
+        info.method ? el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${METHOD_COLORS[info.method] || "#6b7889"}` }), ` ${METHOD_SHORT[info.method] || info.method}`) : el("span", { class: "muted", text: "?" }),
+        info.throttle_deg !== null ? `${fmt(info.throttle_deg, 1)} deg${info.speed_rpm ? ` · ${fmt(info.speed_rpm, 0)} rpm` : ""}` : el("span", { class: "muted", text: "not in the name" }),
+        el("a", { href: `#/runs/${m.run_id}`, text: m.run_id.slice(0, 8), title: `run ${m.run_id}` }),
+        el("span", { class: "nowrap", text: fmtDate(m.created_at) }),
+      ] };
+    });
+    box.setItems(items, list.total > items.length ? `Showing the newest ${items.length} of ${list.total} stored models.` : `${list.total} stored model${list.total === 1 ? "" : "s"}, newest first.`);
+    if (preset.length) box.select(preset);
+  } catch (e) {
+    box.setItems([], `Stored models could not be listed: ${humanize(e)}`);
+  }
+  window.kindView.storedModels = storedModels.size;
+}
 
 function cruiseLoad(v) {
   const t = v["load.type"];
@@ -283,6 +350,9 @@ export async function renderKind(root, page, query = new URLSearchParams()) {
         return;
       }
       prog.set(r.status === "succeeded" ? 1 : r.progress, `${r.status}${r.reason ? ` · ${r.reason}` : ""}`);
+      // a config error found while running ("model_ids: the models come from ...") goes next to its field too
+      const cfgErr = r.status === "failed" && /^([A-Za-z_][\w.]*): (.+)$/s.exec(r.reason || "");
+      if (cfgErr && form.visible().some((w) => w._spec.path === cfgErr[1].split(".")[0] || w._spec.path === cfgErr[1])) form.showApiError({ field: cfgErr[1], message: cfgErr[2] });
       cancelBtn.hidden = true;
       if (runBtn) runBtn.disabled = false;
       await renderStudy(results, r);
@@ -324,6 +394,7 @@ export async function renderKind(root, page, query = new URLSearchParams()) {
     }
   }
   listRecent();
+  if (p.mount) p.mount(form, query);
   const shown = query.get("run");
   if (shown) track(shown);
   return () => { disposed = true; clearTimeout(pollTimer); };

@@ -2,7 +2,7 @@
 // Used by the kind pages (after a run) and by the run view (#/runs/<id>), so history deep links
 // show the same panels.  Everything shown is read from the run's summary and stored channels;
 // the only hard-coded numbers are the paper's published ones (PAPER_FIGURES, cited in captions).
-import { api, ApiError } from "./api.js";
+import { api } from "./api.js";
 import { el, fmt } from "./ui.js";
 import { plotFigure, loadPlotly } from "./charts.js";
 
@@ -41,53 +41,20 @@ const MEASURED = "#e7edf4";
 const NMP = "#ff4d4f";
 
 // ---- data -----------------------------------------------------------------------------
-const csvCache = new Map();
-
-function parseCsv(text) {
-  const lines = text.split("\n");
-  const names = lines[0].split(",").map((h) => h.replace(/ \[[^\]]*\]$/, "").trim());
-  const rows = lines.slice(1).filter((l) => l.length);
-  const cols = names.map(() => new Float64Array(rows.length));
-  rows.forEach((line, i) => {
-    const parts = line.split(",");
-    for (let k = 0; k < names.length; k++) cols[k][i] = parts[k] === undefined || parts[k] === "" ? NaN : Number(parts[k]);
-  });
-  return Object.fromEntries(names.map((n, k) => [n, cols[k]]));
-}
-
 /**
  * Channels of a finished study run, at most ~maxPoints samples: {t, channels: {name: [..]}}.
- * The signals endpoint serves the channels the run lists; study channels it does not list yet
- * (e.g. `torque_reconstructed_nm`, `{controller}__speed_rpm`) are read from the run's CSV export,
- * which holds every stored channel, and thinned here.
+ * `run.channels` lists every channel the run stored (study channels included, with units) and the
+ * signals endpoint serves any of them, so names the run did not store are skipped rather than
+ * requested (the endpoint would 422).  A run without stored signals has an empty list: no request.
+ * (The CSV-export fallback of earlier server versions is gone: the export holds exactly the listed
+ * channels, so it could never supply a channel the list lacks.)
  */
 export async function studySignals(run, names, maxPoints = 4000) {
   const listed = new Set((run.channels || []).map((c) => c.name));
-  if (names.every((n) => listed.has(n))) {
-    const sig = await api.signals(run.id, { channels: names, maxPoints });
-    return { t: sig.t, channels: sig.channels };
-  }
-  let p = csvCache.get(run.id);
-  if (!p) {
-    p = fetch(api.exportUrl(run.id, "csv")).then(async (r) => {
-      if (!r.ok) {
-        let body = {};
-        try { body = (await r.json()).error || {}; } catch { /* not JSON */ }
-        throw new ApiError({ status: r.status, code: body.code, message: body.message || `signals unavailable (${r.status})` });
-      }
-      return parseCsv(await r.text());
-    });
-    csvCache.set(run.id, p);
-    p.catch(() => csvCache.delete(run.id));
-    if (csvCache.size > 6) csvCache.delete(csvCache.keys().next().value);
-  }
-  const data = await p;
-  const t = data.time_s || new Float64Array(0);
-  const stride = Math.max(1, Math.ceil(t.length / maxPoints));
-  const pick = (arr) => { const out = []; for (let i = 0; i < arr.length; i += stride) out.push(Number.isFinite(arr[i]) ? arr[i] : null); return out; };
-  const channels = {};
-  for (const n of names) if (n !== "time_s" && data[n]) channels[n] = pick(data[n]);
-  return { t: pick(t), channels };
+  const wanted = names.filter((n) => n !== "time_s" && listed.has(n));
+  if (!wanted.length) return { t: [], channels: {} };
+  const sig = await api.signals(run.id, { channels: wanted, maxPoints });
+  return { t: sig.t, channels: sig.channels };
 }
 
 // ---- small DOM helpers -------------------------------------------------------------------
@@ -256,6 +223,12 @@ async function modelAnalysis(root, ident, prefix) {
   for (let i = 0; i < withPz.length; i++) await poleZeroPlot(boxes[i], withPz[i], ident.methods[withPz[i]]);
 }
 
+/** "Validate these models": the Validate page with this run's SS / NARX / HW models picked. */
+function validateLink(run) {
+  const ids = (run.models || []).filter((m) => /^(ss|narx|hw) @/.test(m.name || "")).map((m) => m.id).slice(0, 3);
+  return ids.length ? el("a", { class: "btn small", id: "validate-these", href: `#/validate?models=${ids.map(encodeURIComponent).join(",")}`, text: "Validate these models in the torque loop →" }) : null;
+}
+
 async function renderIdentification(root, run) {
   const s = run.summary || {};
   const methods = Object.keys(s.methods || {});
@@ -276,7 +249,7 @@ async function renderIdentification(root, run) {
     Object.keys(s.held_out_traces || {}).map((k) => el("option", { value: k, text: `held-out ${k}` })), el("option", { value: "estimation", text: "estimation record" }));
   root.append(panel("Model board", modelBoard(s),
     caption("Fit % = 100·(1 − ‖y − ŷ‖ / ‖y − mean y‖), simulated from rest on each record (best per column highlighted). Held-out records are the same band swept downwards (chirp) and throttle steps."),
-    el("div", { class: "board-tools" }, el("label", {}, "Overlay ", recSel)), overlay));
+    el("div", { class: "board-tools" }, el("label", {}, "Overlay ", recSel), validateLink(run)), overlay));
   // signals
   const sigNames = ["throttle_command_deg", "speed_error_rpm", "torque_reconstructed_nm", "torque_true_filtered_nm", "engine_torque_nm", ...methods.map((m) => `${m}_simulated_nm`)];
   const boxes = { thr: chart("plot-ident-throttle"), err: chart("plot-ident-error"), recon: chart("plot-ident-recon"), est: chart("plot-ident-est") };
@@ -341,12 +314,20 @@ async function renderValidation(root, run) {
   const s = run.summary || {};
   const seqs = Object.keys(s.sequences || s.rmse || {});
   const methods = [...new Set(Object.values(s.rmse || {}).flatMap((per) => Object.keys(per)))];
+  const stored = (s.model_ids || []).length > 0;
+  const identified = s.identification && Object.keys(s.identification).length > 0;
+  const op = s.operating_throttle_deg ?? run.config?.throttle_deg;
+  const storedBox = stored ? el("div", { id: "stored-models-note", class: "notice stored-note" }) : null;
   root.append(el("div", { class: "two-col" },
     panel("Closed-loop RMSE: ours vs the paper (Tables 5–7)", rmseTable(s.rmse, PAPER_FIGURES.validation),
       caption(`Ours: torque RMSE of each model's closed loop (same PI) against the engine's, this run. Paper: ${PAPER_CITE}, Tables 5–7 (published values; "not reported" where the paper gives none). Flags: oscillating = sustained oscillation of the loop, diverged = the loop left the envelope.`)),
-    panel("Loop and models", tiles([["PI gain Kp", fmt(s.pi?.kp_deg_per_nm, 4), "deg/Nm"], ["PI gain Ki", fmt(s.pi?.ki_deg_per_nm_s, 3), "deg/(Nm·s)"], ["Pre-roll", fmt(s.pre_roll_s, 1), "s"]]),
-      s.identification ? modelBoard({ methods: s.identification }, { id: "validation-board", compact: true }) : null,
-      caption("The models are identified at the operating point first (default experiment), then each replaces the engine in the torque loop."))));
+    panel("Loop and models", tiles([["Operating throttle", fmt(op, 1), "deg"], ["PI gain Kp", fmt(s.pi?.kp_deg_per_nm, 4), "deg/Nm"], ["PI gain Ki", fmt(s.pi?.ki_deg_per_nm_s, 3), "deg/(Nm·s)"], ["Pre-roll", fmt(s.pre_roll_s, 1), "s"]]),
+      storedBox,
+      identified ? modelBoard({ methods: s.identification }, { id: "validation-board", compact: true }) : null,
+      caption(stored
+        ? `No models were identified in this run: the stored models above (the operating point ${fmt(op, 1)} deg is theirs) each replaced the engine in the torque loop.`
+        : "The models are identified at the operating point first (default experiment), then each replaces the engine in the torque loop."))));
+  if (stored) await storedModelsNote(storedBox, run);
   const boxes = seqs.map((q) => chart(`plot-seq-${q}`));
   root.append(panel("Closed-loop torque: each model against the engine", el("div", { class: "plot-grid" }, boxes)));
   await loadPlotly();
@@ -373,7 +354,80 @@ async function renderValidation(root, run) {
   }
 }
 
+/** Which stored models a validation run used: names (from the server, else the run's embedded copies) and their runs. */
+async function storedModelsNote(box, run) {
+  const ids = run.summary.model_ids || [];
+  const embedded = run.config?.models || [];
+  const infos = await Promise.all(ids.map((id, k) => api.getModel(id)
+    .then((m) => ({ id, name: m.name, run_id: m.run_id, method: m.data?.method }))
+    .catch(() => ({ id, name: embedded[k]?.name || "", run_id: null, method: embedded[k]?.method, gone: true }))));
+  box.replaceChildren(el("strong", { text: `Stored models validated (${ids.length}): ` }),
+    el("ul", { class: "stored-models" }, infos.map((m) => el("li", { "data-model": m.id },
+      m.method ? el("span", { class: "swatch", style: `background:${METHOD_COLORS[m.method] || "#6b7889"}` }) : null, " ",
+      el("span", { class: "model-name", text: m.name || m.id }), " ",
+      el("span", { class: "muted small", text: `(model ${m.id}) ` }),
+      m.run_id ? el("a", { href: `#/runs/${m.run_id}`, text: `identified by run ${m.run_id.slice(0, 8)}` }) : el("span", { class: "muted small", text: m.gone ? "no longer stored" : "" })))));
+}
+
 // ---- cruise -----------------------------------------------------------------------------
+const POINT_COLORS = ["#4cc9f0", "#f9a03f", "#7bd389", "#b388eb", "#f25f5c", "#ffd166"];
+
+/**
+ * The phase shifted by whole turns so that it lies in (−360, 0] deg at the gain crossover (first |L| = 0 dB),
+ * or at the lowest frequency when |L| never crosses 0 dB: the server unwraps from np.angle's (−180, 180] branch,
+ * which puts e.g. a −190 deg loop at +170 deg.
+ */
+export function phaseForMargins(magDb, phaseDeg) {
+  let i = magDb.findIndex((m, k) => k > 0 && (magDb[k - 1] >= 0) !== (m >= 0));
+  if (i < 0) i = 0;
+  const p = phaseDeg[i];
+  if (!Number.isFinite(p)) return phaseDeg;
+  const turns = Math.ceil(p / 360) ; // p - 360·turns in (−360, 0]
+  return turns ? phaseDeg.map((v) => v - 360 * turns) : phaseDeg;
+}
+
+/** Open-loop L = C·P per scheduling point: PID alone (solid) and with the DOB (dotted); magnitude over phase. */
+export async function loopBodePlot(box, design, dobModel = "") {
+  const pts = (design.points || []).filter((p) => p.loop_bode);
+  const traces = [];
+  let lo = Infinity, hi = -Infinity;
+  pts.forEach((p, j) => {
+    const color = POINT_COLORS[j % POINT_COLORS.length];
+    const lb = p.loop_bode;
+    const at = `${fmt(p.throttle_deg, 1)} deg`;
+    for (const [key, label, dash] of [["pid", "PID", "solid"], ["pid_dob", "PID + DOB", "dot"]]) {
+      const b = lb[key];
+      if (!b) continue;
+      const name = `${at}: ${label}`;
+      const group = `${j}-${key}`;
+      traces.push({ type: "scatter", mode: "lines", name, x: b.frequency_hz, y: b.magnitude_db, legendgroup: group, line: { color, dash, width: dash === "dot" ? 2.2 : 1.6 },
+        hovertemplate: `%{x:.3g} Hz: %{y:.2f} dB<extra>${name}</extra>` });
+      const ph = phaseForMargins(b.magnitude_db, b.phase_deg);
+      lo = Math.min(lo, ...ph); hi = Math.max(hi, ...ph);
+      traces.push({ type: "scatter", mode: "lines", name: `${name} phase`, x: b.frequency_hz, y: ph, xaxis: "x2", yaxis: "y2", legendgroup: group, showlegend: false,
+        line: { color, dash, width: dash === "dot" ? 2.2 : 1.6 }, hovertemplate: `%{x:.3g} Hz: %{y:.1f} deg<extra>${name}</extra>` });
+    }
+  });
+  const hline = (yref, y, text) => ({ type: "line", xref: "paper", x0: 0, x1: 1, yref, y0: y, y1: y, line: { color: "#9aa7b6", width: 1, dash: "dash" }, layer: "below", name: text });
+  await plotFigure(box, {
+    title: `Open loop L = C·P per scheduling point: PID (solid) and PID + DOB (dotted)${dobModel ? ` — ${dobModel} DOB model` : ""}`, xTitle: "", yTitle: "magnitude [dB]", traces,
+    layout: {
+      hovermode: "closest",
+      xaxis: { type: "log", title: { text: "" }, anchor: "y", showticklabels: false, matches: "x2" },
+      yaxis: { domain: [0.54, 1], title: { text: "|L| [dB]", standoff: 4 } },
+      xaxis2: { type: "log", anchor: "y2", title: { text: "frequency [Hz]", standoff: 4 } },
+      // the delay's phase runs off at high frequency; −540 deg keeps the crossover region readable
+      yaxis2: { domain: [0, 0.44], anchor: "x2", title: { text: "phase of L [deg]", standoff: 4 }, dtick: 90,
+        ...(Number.isFinite(lo) ? { range: [Math.max(lo, -540) - 15, Math.min(hi, 180) + 15] } : {}) },
+      shapes: [hline("y", 0, "0 dB"), hline("y2", -180, "-180 deg")],
+      annotations: [
+        { text: "0 dB", xref: "paper", x: 1, xanchor: "right", yref: "y", y: 0, yanchor: "bottom", showarrow: false, font: { size: 10, color: "#9aa7b6" } },
+        { text: "−180 deg", xref: "paper", x: 1, xanchor: "right", yref: "y2", y: -180, yanchor: "bottom", showarrow: false, font: { size: 10, color: "#9aa7b6" } },
+      ],
+    },
+  });
+}
+
 export function designTable(design, { id = "design-table" } = {}) {
   const g = (x) => x.gains || {};
   const loopCells = (l) => [{ num: l.ms, d: 3 }, { num: l.gain_margin, d: 2, title: l.gain_margin ? `${fmt(20 * Math.log10(l.gain_margin), 1)} dB` : undefined },
@@ -389,10 +443,15 @@ export function designTable(design, { id = "design-table" } = {}) {
   return tbl(["Scheduling point", "Kp [deg/rpm]", "Ki [deg/(rpm·s)]", "Kd [deg·s/rpm]", "Ms [-]", "Gain margin [-]", "Phase margin [deg]", "Crossover [rad/s]", "Loop", "SS fit steps [%]", "SS zeros", "Ms with DOB, single model [-]", "Ms with DOB, scheduled [-]"], rows, { id, cls: "design" });
 }
 
-function designPanel(design) {
+function designPanel(design, idp = "") {
   const dob = design.dob || {};
   const q = (dob.scheduled || dob.single || [])[0];
+  const hasBode = (design.points || []).some((p) => p.loop_bode);
   return panel("Controller design", designTable(design),
+    hasBode ? el("div", { class: "chart tall", id: `${idp}loop-bode` }) : null,
+    hasBode ? caption("Open-loop frequency response L(jω) = C(jω)·P(jω) of the speed loop at each scheduling point, with the PID alone and with the disturbance observer (its equivalent controller). " +
+      "Gain crossover where |L| meets 0 dB; the phase margin is the distance of the phase from −180 deg there " +
+      "(phases are drawn shifted by whole turns so they lie between −360 and 0 deg at crossover; below −540 deg, where the input delay dominates, the axis is cut off).") : null,
     caption(`Each PID is tuned on the SS model of its scheduling point for Ms ≤ ${fmt(design.ms_max, 2)} (sensitivity peak); gain margin hover shows dB. ` +
       `${q ? `DOB: Q filter order ${q.q_order}, cutoff ${fmt(q.q_cutoff_hz, 1)} Hz, delay ${fmt(1000 * q.delay_s, 0)} ms. ` : ""}` +
       `Ms with DOB > 3 is highlighted (poor robustness). Off-grid rule: ${design.off_grid_rule || "—"}.`));
@@ -449,10 +508,12 @@ async function renderCruise(root, run) {
       caption(`Max deviation and RMSE (Eq. 27) of the speed from ${fmt(s.speed_rpm, 0)} rpm over the run; recovery = last exit from the ±${fmt(Object.values(s.metrics || {})[0]?.band_rpm, 0)} rpm band after the load starts; saturation = time at 0 or the throttle limit.` +
         (matched ? ` The load is the paper's ${matched[0].replace("_", " ")}: the paper's values (${PAPER_CITE}, Tables 8–9) are shown beside ours.` : " This load differs from the paper's ramps, so the paper's numbers (right) are for reference only."))),
     panel("The paper's Tables 8–9", paperReferenceTable(), caption(`${PAPER_CITE}, Tables 8–9: speed deviation under the 10 → 70 Nm and 70 → 10 Nm load ramps in 10 s at 2000 rpm (published values).`))));
-  if (s.design) root.append(designPanel(s.design));
+  if (s.design) root.append(designPanel(s.design, "cruise-"));
   const plots = panel("Speed, throttle and load per controller");
   root.append(plots);
   await loadPlotly();
+  const lb = document.getElementById("cruise-loop-bode");
+  if (lb) await loopBodePlot(lb, s.design, cfg.dob?.model);
   await cruisePlots(plots, run, controllers, "", s.speed_rpm, cfg.band_rpm ?? 5, "plot-cruise-");
 }
 
@@ -480,8 +541,10 @@ async function renderPaper(root, run) {
     panel("Closed-loop validation RMSE: ours vs paper Tables 5–7", rmseTable(s.validation, p.validation, { id: "paper-rmse-table" }), caption(`Paper: ${PAPER_CITE}, Tables 5–7.`))));
   root.append(panel("Cruise control: ours vs paper Tables 8–9", tbl(["Load", "Controller", "Max dev. ours [rpm]", "Max dev. paper [rpm]", "RMSE ours [rpm]", "RMSE paper [rpm]", "Recovery [s]", "Peak throttle [deg]"], crRows, { id: "paper-cruise-ours" }),
     caption(`Paper: ${PAPER_CITE}, Tables 8–9 (gain-scheduled PID without / with DOB); "—" where the paper reports no value.`)));
-  if (s.design) root.append(designPanel(s.design));
+  if (s.design) root.append(designPanel(s.design, "paper-"));
   await loadPlotly();
+  const lb = document.getElementById("paper-loop-bode");
+  if (lb) await loopBodePlot(lb, s.design, run.config?.dob?.model);
   const controllers = [...new Set(Object.values(s.cruise || {}).flatMap((per) => Object.keys(per)))];
   for (const ramp of Object.keys(s.cruise || {})) {
     const box = panel(`Cruise overlays: ${ramp === "ramp_up" ? "load ramp up 10 → 70 Nm" : ramp === "ramp_down" ? "load ramp down 70 → 10 Nm" : ramp}`);

@@ -65,6 +65,8 @@ export function field(spec) {
       spec.options.map(([v, l]) => el("label", { class: "chip" }, el("input", { type: "checkbox", value: v, checked: (spec.value || []).includes(v) }), ` ${l ?? v}`)));
   } else if (spec.type === "pairs") {
     input = pairsWidget(id, spec);
+  } else if (spec.type === "picker") {
+    input = pickerWidget(id, spec);
   } else if (spec.type === "text") {
     input = el("input", { id, name: spec.path, type: "text", value: spec.value ?? "", maxlength: spec.maxLength, placeholder: spec.placeholder });
   } else {
@@ -109,6 +111,37 @@ function pairsWidget(id, spec) {
   return box;
 }
 
+/**
+ * A table of items to pick from, one checkbox a row (`spec.columns` = header labels).
+ * `box.setItems(items, note)` fills it: items = [{value, cells: [Node|string], title}]; the value is
+ * the checked values in list order.  `spec.empty` is shown while there are no items.
+ */
+function pickerWidget(id, spec) {
+  const body = el("tbody");
+  const note = el("div", { class: "muted small picker-note" });
+  const box = el("div", { id, class: "picker", role: "group", tabindex: -1 },
+    el("div", { class: "picker-wrap" }, el("table", { class: "tbl picker-tbl" },
+      el("thead", {}, el("tr", {}, el("th", { class: "pick-col", text: "" }), spec.columns.map((c) => el("th", { text: c })))), body)), note);
+  box.setItems = (items, text = "") => {
+    const keep = new Set(box.selected());
+    body.replaceChildren(...items.map((it) => {
+      const cb = el("input", { type: "checkbox", value: it.value, checked: keep.has(it.value) && !it.disabled, disabled: !!it.disabled, "aria-label": `choose ${it.title || it.value}` });
+      const tr = el("tr", { dataset: { value: it.value }, title: it.disabled || it.title, class: it.disabled ? "disabled" : undefined }, el("td", { class: "pick-col" }, cb), it.cells.map((c) => el("td", {}, c)));
+      cb.addEventListener("change", () => tr.classList.toggle("picked", cb.checked));
+      tr.addEventListener("click", (e) => { if (!cb.disabled && !e.target.closest("a, input")) cb.click(); });
+      tr.classList.toggle("picked", cb.checked);
+      return tr;
+    }));
+    if (!items.length && spec.empty) body.append(el("tr", {}, el("td", { colspan: spec.columns.length + 1, class: "muted", text: spec.empty })));
+    note.textContent = text;
+    box.dispatchEvent(new Event("change", { bubbles: true }));
+  };
+  box.selected = () => Array.from(body.querySelectorAll("input:checked")).map((c) => c.value);
+  box.select = (values) => { for (const c of body.querySelectorAll("input[type=checkbox]")) { c.checked = values.includes(c.value); c.closest("tr").classList.toggle("picked", c.checked); } box.dispatchEvent(new Event("change", { bubbles: true })); };
+  box.setItems([], "");
+  return box;
+}
+
 function rangeText(s) {
   const u = s.unit ? ` ${s.unit}` : "";
   if (s.min !== undefined && s.max !== undefined) {
@@ -126,6 +159,7 @@ export function fieldValue(wrap) {
   const s = wrap._spec;
   const raw = wrap._input.value;
   if (s.type === "checks") return Array.from(wrap._input.querySelectorAll("input:checked")).map((c) => c.value);
+  if (s.type === "picker") return wrap._input.selected();
   if (s.type === "pairs") return wrap._input.rows().map((r) => r.map((c) => (String(c.value).trim() === "" ? NaN : Number(c.value))));
   if (s.type === "select") return s.numeric ? Number(raw) : raw;
   if (s.optional && String(raw).trim() === "") return null;
@@ -217,8 +251,8 @@ export function buildForm(specs, { onChange } = {}) {
       let path = err.field || "";
       if (prefix && path.startsWith(prefix)) path = path.slice(prefix.length);
       let target = locate(path, err.message, byPath, api.visible());
-      if (!target && (!path || path === "<root>") && err.message) {
-        // a model-level error ("excitation.end_hz must exceed ...") names its field in the message
+      if (!target && err.message) {
+        // generic fallback: an error whose field is not on this form (or absent) may still name one in its message
         const named = api.visible().map((f) => f._spec.path).filter((p) => err.message.includes(p)).sort((a, b) => b.length - a.length);
         if (named.length) target = byPath.get(named[0]);
       }
@@ -237,12 +271,25 @@ export function buildForm(specs, { onChange } = {}) {
           return target;
         }
       }
+      if (target && target._spec.type === "picker") {
+        // "model_ids.<k>": the k-th chosen item is marked, and named in the message
+        const k = Number(path.slice(target._spec.path.length + 1));
+        const rows = Array.from(target._input.querySelectorAll("tbody tr")).filter((tr) => tr.querySelector("input:checked"));
+        target._input.querySelectorAll("tr.row-invalid").forEach((tr) => tr.classList.remove("row-invalid"));
+        const row = Number.isInteger(k) && path.length > target._spec.path.length ? rows[k] : null;
+        if (row) { row.classList.add("row-invalid"); row.scrollIntoView({ block: "nearest" }); }
+        const name = row ? row.querySelector("td:nth-child(2)")?.textContent : "";
+        setFieldError(target, row ? `chosen model ${k + 1}${name ? ` (${name})` : ""}: ${text}` : text);
+        target._input.focus();
+        formError.textContent = "";
+        return target;
+      }
       if (target) {
         setFieldError(target, text);
         target._input.focus();
         formError.textContent = "";
       } else {
-        formError.textContent = (err.field ? `${err.field}: ` : "") + text;
+        formError.textContent = (err.field && !err.field.startsWith("<") ? `${err.field}: ` : "") + text;
       }
       return target;
     },
