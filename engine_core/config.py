@@ -26,7 +26,7 @@ ThrottleDeg = Annotated[float, Field(ge=0.0, le=90.0, description="throttle plat
 SpeedRpm = Annotated[float, Field(ge=0.0, le=8000.0, description="shaft speed [rpm], 0-8000")]
 TimeS = Annotated[float, Field(ge=0.0, le=86_400.0, description="time from run start [s]")]
 TorqueNm = Annotated[float, Field(ge=-300.0, le=300.0, description="torque [Nm], -300..300")]
-FrequencyHz = Annotated[float, Field(gt=0.0, le=NYQUIST_HZ, description="frequency [Hz], 0 < f <= 500 (Nyquist)")]
+FrequencyHz = Annotated[float, Field(gt=0.0, lt=NYQUIST_HZ, description="frequency [Hz], 0 < f < 500 (the 1 kHz Nyquist)")]
 
 
 class Strict(BaseModel):
@@ -277,6 +277,12 @@ class LiveConfig(RunBase):
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
     limits: LimitsConfig = Field(default_factory=LimitsConfig)
 
+    @model_validator(mode="after")
+    def _interactive(self) -> LiveConfig:
+        if self.dyno.events:
+            raise ValueError("dyno.events are for batch runs; a live session is commanded over REST")
+        return self
+
 
 class ExcitationConfig(Strict):
     """Throttle excitation of an identification record, added to the operating-point throttle.
@@ -440,15 +446,23 @@ _adapter: pydantic.TypeAdapter[Any] = pydantic.TypeAdapter(RunConfig)
 
 
 def _field_path(doc: Any, loc: tuple[Any, ...]) -> str:
-    """Dotted field path of a pydantic error location, without discriminator tags."""
+    """Dotted field path of a pydantic error location, without discriminator tags.
+
+    Pydantic puts a tagged union's tag right after the field holding the union; it is
+    skipped once per node even when a field has the same name (``steps`` of a steps signal).
+    """
     parts: list[str] = []
     node = doc
+    tag_skipped = False
     for part in loc:
+        is_tag = isinstance(node, dict) and part in (node.get("kind"), node.get("type"))
+        if is_tag and not tag_skipped:
+            tag_skipped = True
+            continue
+        tag_skipped = False
         if (isinstance(node, dict) and part in node) or (isinstance(node, list) and isinstance(part, int) and part < len(node)):
             parts.append(str(part))
             node = node[part]
-        elif isinstance(node, dict) and part in (node.get("kind"), node.get("type")):
-            continue
         else:
             parts.append(str(part))
             node = None
@@ -504,6 +518,11 @@ def check_run_limits(config: AnyRunConfig, *, max_duration_s: float = DEFAULT_MA
         name, value = "max_duration_s", config.max_duration_s
     elif isinstance(config, BenchConfig | CruiseConfig):
         name, value = "duration_s", config.duration_s
+    elif isinstance(config, ValidationConfig):
+        from engine_core.control.validation import PRE_ROLL_S, SEQUENCES
+
+        last = [SEQUENCES[s][-1][0] for s in config.sequences] + ([max(t for t, _ in config.user_steps) + 4.0] if config.user_steps else [])
+        name, value = "user_steps" if config.user_steps else "sequences", sum(PRE_ROLL_S + t for t in last)
     else:
         return
     if value > max_duration_s:

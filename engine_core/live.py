@@ -18,7 +18,7 @@ from engine_core.errors import ConfigError
 from engine_core.plant import layout as L
 from engine_core.plant.bench import Bench
 from engine_core.plant.params import LimitParams, SensorParams
-from engine_core.simulation import events_from_flags
+from engine_core.simulation import events_from_flags, load_signal
 
 LiveStatus = Literal["running", "succeeded", "tripped", "failed", "cancelled"]
 
@@ -48,7 +48,12 @@ class LiveSession:
 
     @classmethod
     def start(cls, config: LiveConfig) -> LiveSession:
-        """A session in steady state at the config's initial operating point."""
+        """A session in steady state at the config's initial operating point.
+
+        The load profile's value at t = 0 is the starting load; after that the operator
+        commands the load.
+        """
+        load0 = float(load_signal(config.dyno.load, np.zeros(1))[0])
         bench = Bench(
             config.plant.to_params(),
             limits=LimitParams(**config.limits.model_dump()),
@@ -56,10 +61,11 @@ class LiveSession:
             throttle_deg=config.initial.throttle_deg if config.initial.throttle_deg is not None else 5.0,
             speed_rpm=config.initial.speed_rpm,
             mode=config.dyno.mode,
+            load_torque_nm=load0,
             setpoint_ramp_rpm_per_s=config.dyno.ramp_rate_rpm_per_s,
             seed=config.seed,
         )
-        demand = LiveCommand(bench.operating_point.throttle_deg, config.dyno.mode, config.dyno.setpoint_rpm, 0.0)
+        demand = LiveCommand(bench.operating_point.throttle_deg, config.dyno.mode, config.dyno.setpoint_rpm, load0)
         return cls(config=config, bench=bench, demand=demand)
 
     @property
@@ -78,10 +84,12 @@ class LiveSession:
         """Change the operator's demands; raises :class:`ConfigError` naming a bad field."""
         if self.status != "running":
             raise ConfigError("session", f"the session is {self.status}; commands are not accepted")
+        dyno = self.bench.params.dyno
+        envelope = dyno.torque_constant_nm_per_a * dyno.current_limit_a
         checks = (
             ("throttle_deg", throttle_deg, 0.0, 90.0),
             ("setpoint_rpm", setpoint_rpm, 0.0, 8000.0),
-            ("load_torque_nm", load_torque_nm, -300.0, 300.0),
+            ("load_torque_nm", load_torque_nm, -envelope, envelope),
         )
         for name, value, lo, hi in checks:
             if value is not None and not (np.isfinite(value) and lo <= value <= hi):

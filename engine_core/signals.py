@@ -76,7 +76,9 @@ def multisine(
     rng = np.random.default_rng(seed)
     phases = -np.pi * k * (k - 1) / n_tones + rng.uniform(0.0, 2.0 * np.pi)
     tau = np.maximum(time_s - start_s, 0.0)
-    raw = np.sin(2.0 * np.pi * freqs[None, :] * tau[:, None] + phases[None, :]).sum(axis=1)
+    raw = np.zeros(tau.shape)
+    for f, ph in zip(freqs, phases, strict=True):  # one tone at a time: memory stays O(samples)
+        raw += np.sin(2.0 * np.pi * f * tau + ph)
     peak = float(np.max(np.abs(raw))) or 1.0
     out = amplitude * raw / peak
     out[time_s < start_s] = 0.0

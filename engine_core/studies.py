@@ -52,11 +52,15 @@ def _tick(progress: Progress, f: float, msg: str, should_cancel: CancelCheck = N
         progress(f, msg)
 
 
-def identify_models(cfg: ValidationConfig | PaperConfig, methods: list[str], throttle_deg: float) -> tuple[dict[str, IdentifiedModel], dict[str, Any], list[dict[str, Any]]]:
+def identify_models(
+    cfg: ValidationConfig | PaperConfig, methods: list[str], throttle_deg: float, should_cancel: CancelCheck = None
+) -> tuple[dict[str, IdentifiedModel], dict[str, Any], list[dict[str, Any]]]:
     """Identify ``methods`` at the operating point with the default experiment."""
     idc = IdentificationConfig(kind="identification", speed_rpm=2000.0 if isinstance(cfg, PaperConfig) else cfg.speed_rpm,
                                throttle_deg=throttle_deg, methods=methods, plant=cfg.plant, noise=cfg.noise, seed=cfg.seed)  # type: ignore[arg-type]
-    res = run_identification(idc)
+    res = run_identification(idc, should_cancel=should_cancel)
+    if res["cancelled"]:
+        raise StudyCancelled("identification")
     return {m["method"]: model_from_dict(m["model"]) for m in res["models"]}, res["summary"], res["models"]
 
 
@@ -82,8 +86,11 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None, should_ca
     if cfg.models:
         try:
             models = {str(d["method"]): model_from_dict(d["model"]) for d in cfg.models}
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError("models", f"not a stored model document ({exc})") from exc
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+            raise ConfigError("models", f"not a stored model document ({type(exc).__name__}: {exc})") from exc
+        for name, m in models.items():
+            if not 1e-4 <= float(m.dt_s) <= 0.5:
+                raise ConfigError("models", f"the {name} model's dt_s = {m.dt_s!r} s is outside 1e-4 to 0.5 s")
         ops = {round(m.u_offset, 6) for m in models.values()}
         if len(ops) != 1:
             raise ConfigError("model_ids", f"the models come from different operating points ({sorted(ops)} deg)")
@@ -91,10 +98,12 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None, should_ca
         throttle, ident = ops.pop(), {"methods": {}, "source": "stored models"}
     else:
         _tick(progress, 0.05, "identifying models", should_cancel)
-        models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg)
+        models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg, should_cancel)
         throttle = cfg.throttle_deg
     _tick(progress, 0.5, "running the torque loops", should_cancel)
-    val = validate_models(cfg, models, throttle)
+    val = validate_models(cfg, models, throttle, should_cancel=should_cancel)
+    if val is None:
+        raise StudyCancelled("closed-loop validation")
     summary = {"rmse": val["rmse"], "pi": val["pi"], "sequences": val["sequences"], "pre_roll_s": val["pre_roll_s"],
                "identification": ident["methods"], "model_ids": list(cfg.model_ids), "operating_throttle_deg": throttle}
     channels = _overlay_channels(val["overlays"])
@@ -154,11 +163,14 @@ def paper_study(cfg: PaperConfig, progress: Progress = None, should_cancel: Canc
     """The whole pipeline with the paper's settings; the summary is shaped as documented in the README."""
     t0 = time.perf_counter()
     _tick(progress, 0.02, "identification at 5 deg / 2000 rpm", should_cancel)
-    models, ident, model_docs = identify_models(cfg, ["ss", "narx", "hw", "tf"], 5.0)
+    models, ident, model_docs = identify_models(cfg, ["ss", "narx", "hw", "tf"], 5.0, should_cancel)
     t1 = time.perf_counter()
     _tick(progress, 0.2, "closed-loop validation", should_cancel)
     loop_models = {m: models[m] for m in ("ss", "narx", "hw")}
-    val = validate_models(ValidationConfig(kind="validation", plant=cfg.plant, noise=cfg.noise, seed=cfg.seed), loop_models, 5.0)
+    val = validate_models(ValidationConfig(kind="validation", plant=cfg.plant, noise=cfg.noise, seed=cfg.seed), loop_models, 5.0,
+                          should_cancel=should_cancel)
+    if val is None:
+        raise StudyCancelled("closed-loop validation")
     t2 = time.perf_counter()
     design = design_cruise(cfg, seed=cfg.seed, identified={5.0: (models["ss"], models["tf"], ident)},
                            progress=_design_progress(progress, should_cancel, 0.3, 0.5))

@@ -52,8 +52,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     outcome = execute(config)
     elapsed = time.perf_counter() - t0
-    if args.out:
+    if args.out and outcome.channels:
         write_csv(Path(args.out), outcome.channels, outcome.units)
+    elif args.out:
+        print(f"note: the run produced no signals; {args.out} was not written", file=sys.stderr)
     if args.json:
         doc_out = dict(outcome.summary)
         doc_out.update(status=outcome.status, reason=outcome.reason, events=outcome.events, elapsed_s=elapsed)

@@ -74,7 +74,7 @@ class ModelRow(SQLModel, table=True):
 
     __tablename__ = "models"
 
-    id: str = Field(primary_key=True, max_length=32)
+    id: str = Field(primary_key=True, max_length=40)  # "<run id>-<k>"
     run_id: str = Field(index=True, foreign_key="runs.id", max_length=32)
     name: str = Field(default="", max_length=200)
     created_at: datetime = Field(default_factory=utcnow)

@@ -211,5 +211,20 @@ class JobRunner:
             for k, model in enumerate(result.models):
                 session.add(ModelRow(id=f"{run_id}-{k}", run_id=run_id, name=str(model.get("name", "")), data=model))
 
-        self.db.write(_store)
-        self.hub.publish_end(run_id, result.status)
+        status = "failed"
+        try:
+            self.db.write(_store)
+            status = result.status
+        except Exception as exc:  # never leave a finished job looking "running"
+            log.exception("storing the result of run %s failed", run_id)
+            reason = f"the result could not be stored: {type(exc).__name__}: {exc}"[:2000]
+
+            def _mark_failed(session: Any) -> None:
+                row = session.get(RunRow, run_id)
+                if row is not None:
+                    row.status, row.finished_at, row.reason = "failed", utcnow(), reason
+                    session.add(row)
+
+            self.db.write(_mark_failed)
+        finally:
+            self.hub.publish_end(run_id, status)

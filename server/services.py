@@ -603,8 +603,8 @@ def _parse_channels(channels: str | None, data: dict[str, np.ndarray]) -> list[s
     if not channels:
         return available
     names = [c.strip() for c in channels.split(",") if c.strip()]
-    known = set(available) | set(CHANNEL_UNITS)
-    unknown = [n for n in names if n not in known]
+    known = set(available) if data else set(CHANNEL_UNITS)
+    unknown = [n for n in names if n not in known and n != "time_s"]
     if unknown:
         raise Unprocessable(f"unknown channel(s) {', '.join(unknown)}; this run has: {', '.join(available)}", field="channels")
     if "time_s" in names:

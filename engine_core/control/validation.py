@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -118,8 +119,17 @@ def oscillates(time_s: np.ndarray, torque: np.ndarray, ref: np.ndarray, points: 
     return False
 
 
-def validate_models(cfg: ValidationConfig, models: dict[str, IdentifiedModel], u0: float) -> dict[str, Any]:
-    """RMSE of each model's closed loop against the engine's, per sequence, plus overlay signals."""
+def validate_models(
+    cfg: ValidationConfig,
+    models: dict[str, IdentifiedModel],
+    u0: float,
+    *,
+    should_cancel: Callable[[], bool] | None = None,
+) -> dict[str, Any] | None:
+    """RMSE of each model's closed loop against the engine's, per sequence, plus overlay signals.
+
+    Returns None when ``should_cancel`` (polled between loops) asks to stop.
+    """
     pi = TorquePI(cfg.kp_deg_per_nm, cfg.ki_deg_per_nm_s)
     sequences: dict[str, tuple[tuple[float, float], ...]] = {name: SEQUENCES[name] for name in cfg.sequences}
     if cfg.user_steps:
@@ -128,6 +138,8 @@ def validate_models(cfg: ValidationConfig, models: dict[str, IdentifiedModel], u
     results: dict[str, Any] = {}
     overlays: dict[str, dict[str, np.ndarray]] = {}
     for j, (name, pts) in enumerate(sequences.items()):
+        if should_cancel is not None and should_cancel():
+            return None
         eng = engine_loop(cfg, pi, u0, pts, cfg.seed + j)
         per: dict[str, Any] = {}
         ov: dict[str, np.ndarray] = {}

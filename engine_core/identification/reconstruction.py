@@ -99,8 +99,9 @@ def reconstruct_engine_torque(
     dt = lowpass.dt_s
     d, s, k = params.dyno, params.shaft, params.controller
     e = np.asarray(speed_error_rpm, dtype=float) * RPM_TO_RAD_S
-    integ0 = (control_voltage_start_v - k.proportional_v_per_rad_s * e[0]) / k.integral_v_per_rad
-    v_ctrl = k.proportional_v_per_rad_s * e + k.integral_v_per_rad * (integ0 + np.cumsum(e) * dt)
+    # The bench integrates before it outputs: V[0] = P e[0] + I (x_before + e[0] dt).
+    integ_before = (control_voltage_start_v - k.proportional_v_per_rad_s * e[0]) / k.integral_v_per_rad - e[0] * dt
+    v_ctrl = k.proportional_v_per_rad_s * e + k.integral_v_per_rad * (integ_before + np.cumsum(e) * dt)
     # ZOH armature with back-emf compensated: i[k+1] = a i[k] + (1 - a)/R V_ctrl[k].
     a = np.exp(-d.armature_resistance_ohm * dt / d.armature_inductance_h)
     i0 = control_voltage_start_v / d.armature_resistance_ohm

@@ -35,6 +35,8 @@ async def create_run(request: Request, service: Service) -> S.RunCreated:
         doc: Any = json.loads(raw)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Unprocessable(f"the body is not valid JSON: {exc}", field="<body>") from exc
+    except RecursionError as exc:
+        raise Unprocessable("the body nests JSON too deeply", field="<body>") from exc
     return await run_in_threadpool(service.create, doc)
 
 

@@ -119,3 +119,10 @@ def test_study_runs_report_progress_and_honour_cancel() -> None:
     assert out.status == "cancelled" and "cruise" in out.reason
     fractions = [f for f, _ in seen]
     assert fractions == sorted(fractions) and any("scheduling point" in m for _, m in seen)
+
+
+def test_validation_cancel_and_bad_embedded_models() -> None:
+    out = execute(ValidationConfig(sequences=["63_64_nm"]), should_cancel=lambda: True)
+    assert out.status == "cancelled"
+    bad = execute(ValidationConfig(sequences=["63_64_nm"], models=[{"method": "ss", "model": []}]))
+    assert bad.status == "failed" and bad.reason.startswith("models:")

@@ -70,3 +70,29 @@ def test_cross_field_errors_name_the_field(doc: dict, field: str, fragment: str)
         parse_run_config(doc)
     assert exc.value.field == field
     assert fragment in exc.value.message
+
+
+def test_review_regressions_on_config_paths_and_limits() -> None:
+    """Union tags equal to a field name, run-length caps of studies, live-session rules."""
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "bench", "throttle": {"type": "steps", "steps": [[1.0]]}})
+    assert exc.value.field == "throttle.steps.0.1"
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "validation", "sequences": [], "user_steps": [[80000.0, 50.0]]}, max_duration_s=600.0)
+    assert exc.value.field == "user_steps" and "maximum run duration" in exc.value.message
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "live", "dyno": {"events": [{"time_s": 1.0, "mode": "off"}]}})
+    assert exc.value.field == "dyno.events"
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "bench", "throttle": {"type": "chirp", "end_hz": 500.0}})
+    assert exc.value.field == "throttle.end_hz"  # Nyquist itself is not below Nyquist
+
+
+def test_live_load_command_is_checked_against_the_dyno_envelope() -> None:
+    from engine_core.live import LiveSession
+
+    s = LiveSession.start(parse_run_config({"kind": "live", "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 20.0}}}))
+    assert s.demand.load_torque_nm == 20.0  # the profile's value at t = 0 is the starting load
+    with pytest.raises(ConfigError) as exc:
+        s.command(load_torque_nm=120.0)
+    assert exc.value.field == "load_torque_nm" and "94.5" in exc.value.message

@@ -37,3 +37,9 @@ def test_unknown_model_id_is_a_422_naming_the_entry(client: TestClient) -> None:
     assert r.status_code == 422
     err = r.json()["error"]
     assert err["field"] == "model_ids.0" and "nope" in err["message"]
+
+
+def test_deeply_nested_body_is_a_422_not_a_500(client: TestClient) -> None:
+    r = client.post("/api/runs", content=b"[" * 100_000, headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    assert r.json()["error"]["field"] == "<body>"
