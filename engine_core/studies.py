@@ -111,10 +111,6 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None, should_ca
     return summary, channels, units, model_docs
 
 
-def _design_doc(design: CruiseDesign) -> dict[str, Any]:
-    return design.summary()
-
-
 def _cruise_runs(design: CruiseDesign, controllers: list[str], loads: dict[str, Any], duration_s: float, seed: int, band_rpm: float,
                  progress: Progress, f0: float, f1: float, should_cancel: CancelCheck = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     metrics: dict[str, Any] = {}
@@ -154,7 +150,7 @@ def cruise_study(cfg: CruiseConfig, progress: Progress = None, should_cancel: Ca
     design = design_cruise(cfg, seed=cfg.seed, progress=_design_progress(progress, should_cancel, 0.02, 0.5))
     metrics, channels = _cruise_runs(design, list(cfg.controllers), {"run": cfg.load}, cfg.duration_s, cfg.seed, cfg.band_rpm,
                                      progress, 0.5, 1.0, should_cancel)
-    summary = {"design": _design_doc(design), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm}
+    summary = {"design": design.summary(), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm}
     models = [{"name": f"ss @ {p.throttle_deg:g} deg (cruise design)", "method": "ss", "model": p.ss_model.to_dict()} for p in design.points]
     return summary, channels, _units_of(channels), models
 
@@ -185,7 +181,7 @@ def paper_study(cfg: PaperConfig, progress: Progress = None, should_cancel: Canc
         "identification_detail": ident,
         "validation": val["rmse"],
         "cruise": metrics,
-        "design": _design_doc(design),
+        "design": design.summary(),
         "paper": PAPER_FIGURES,
         "timings_s": {"identification": t1 - t0, "validation": t2 - t1, "cruise_design": t3 - t2, "cruise_runs": t4 - t3},
         "elapsed_s": t4 - t0,

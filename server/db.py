@@ -144,12 +144,6 @@ class FastReader:
             if deadline_s is not None:
                 conn.set_progress_handler(None, 0)
 
-    def close_thread(self) -> None:
-        conn = getattr(self._local, "conn", None)
-        if conn is not None:
-            conn.close()
-            self._local.conn = None
-
 
 class Database:
     """Engine plus the single writer lock."""

@@ -39,9 +39,6 @@ class Conflict(ApiError):
     status, code = 409, "conflict"
 
 
-class PayloadTooLarge(ApiError):
-    status, code = 413, "payload_too_large"
-
 
 class Unprocessable(ApiError):
     status, code = 422, "invalid"

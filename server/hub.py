@@ -178,13 +178,6 @@ class StreamHub:
         names = blocks[0].keys()
         return {n: np.concatenate([b[n] for b in blocks]) for n in names}
 
-    def active_runs(self) -> list[str]:
-        return list(self._streams)
-
-    def subscriber_count(self, run_id: str) -> int:
-        s = self._streams.get(run_id)
-        return 0 if s is None else len(s.subscribers)
-
     # --- internals (event loop) ---------------------------------------------------------
     def _open(self, run_id: str) -> None:
         self._streams.setdefault(run_id, RunStream(run_id))

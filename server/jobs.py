@@ -129,10 +129,6 @@ class JobRunner:
             self._finish(run_id, JobResult(run_id, "cancelled", "cancelled by request before it started"))
         return True
 
-    def is_active(self, run_id: str) -> bool:
-        with self._lock:
-            return run_id in self._jobs
-
     def progress(self, run_id: str) -> tuple[float, str] | None:
         return self._progress.get(run_id)
 
