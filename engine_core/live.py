@@ -147,5 +147,12 @@ class LiveSession:
             self.status, self.reason = "succeeded", f"stopped by the operator at {self.time_s:.3f} s"
 
     def rows(self) -> np.ndarray:
-        """Every sample recorded so far, sample-major ``(n, N_CHANNELS)``."""
-        return np.concatenate(self._blocks) if self._blocks else np.empty((0, L.N_CHANNELS))
+        """Every sample recorded so far, sample-major ``(n, N_CHANNELS)``.
+
+        The blocks are merged in place, so repeated calls only copy what is new.
+        """
+        if not self._blocks:
+            return np.empty((0, L.N_CHANNELS))
+        if len(self._blocks) > 1:
+            self._blocks[:] = [np.concatenate(self._blocks)]
+        return self._blocks[0]

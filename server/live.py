@@ -45,6 +45,7 @@ class LiveRun:
     lease_expires: float = 0.0
     thread: threading.Thread | None = None
     started_monotonic: float = 0.0
+    checkpoint: threading.Thread | None = None
 
 
 class LiveManager:
@@ -175,6 +176,7 @@ class LiveManager:
         steps_done = 0
         n_events = 0
         max_steps = int(MAX_CATCH_UP_S * 1000)
+        last_checkpoint = t0
         try:
             while True:
                 target = int((time.monotonic() - t0) * factor * 1000.0)
@@ -197,6 +199,9 @@ class LiveManager:
                     self.hub.publish_event(run.run_id, jsonable(dict(event)))
                 if status != "running":
                     break
+                if time.monotonic() - last_checkpoint >= self.settings.live_checkpoint_s:
+                    last_checkpoint = time.monotonic()
+                    self._start_checkpoint(run)
                 next_tick = t0 + (int((time.monotonic() - t0) / tick) + 1) * tick
                 run.stop_requested.wait(max(0.0, next_tick - time.monotonic()))
         except Exception as exc:  # a failed session still ends and is stored
@@ -205,7 +210,39 @@ class LiveManager:
                 session.status, session.reason = "failed", f"{type(exc).__name__}: {exc}"
         self._finish(run, time.monotonic() - t0)
 
+    def _start_checkpoint(self, run: LiveRun) -> None:
+        """Save the session's signals so far in the background (skipped while one is running)."""
+        if run.checkpoint is not None and run.checkpoint.is_alive():
+            return
+        with run.lock:
+            rows = run.session.rows()
+            events = [jsonable(dict(e)) for e in run.session.events]
+        run.checkpoint = threading.Thread(target=self._checkpoint, args=(run.run_id, rows, events), daemon=True,
+                                          name=f"checkpoint-{run.run_id[:8]}")
+        run.checkpoint.start()
+
+    def _checkpoint(self, run_id: str, rows: Any, events: list[dict[str, Any]]) -> None:
+        if not len(rows):
+            return
+        try:
+            # its own file name, so no reader's cache of the final file can go stale
+            signals_file = write_signals(self.settings.signals_dir, f"{run_id}-checkpoint", rows_to_channels(rows))
+        except OSError:
+            log.exception("checkpoint of live session %s failed", run_id)
+            return
+
+        def _store(db_session: Any) -> None:
+            row = db_session.get(RunRow, run_id)
+            if row is not None and row.status == "running":
+                row.signals_file, row.n_samples, row.events = signals_file, len(rows), events
+                row.sim_duration_s = float(len(rows)) / 1000.0
+                db_session.add(row)
+
+        self.db.write(_store)
+
     def _finish(self, run: LiveRun, wall_s: float) -> None:
+        if run.checkpoint is not None:
+            run.checkpoint.join()  # the final write must not race an older checkpoint
         session = run.session
         with run.lock:
             rows = session.rows()
@@ -231,6 +268,8 @@ class LiveManager:
             db_session.add(row)
 
         self.db.write(_store)
+        if signals_file is not None:
+            (self.settings.signals_dir / f"{run.run_id}-checkpoint.npz").unlink(missing_ok=True)
         with self._lock:
             self._runs.pop(run.run_id, None)
         self.hub.publish_end(run.run_id, status)

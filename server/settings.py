@@ -34,6 +34,9 @@ class Settings(BaseSettings):
     max_live_sessions: int = Field(default=4, ge=1, le=64, description="interactive sessions running at once")
     live_lease_s: float = Field(default=30.0, gt=0.0, description="a control lease expires unless renewed within this")
     live_tick_s: float = Field(default=0.05, gt=0.0, le=1.0, description="wall-clock period of the live pacing loop")
+    live_checkpoint_s: float = Field(
+        default=15.0, gt=0.0, le=3600.0, description="a running live session's signals are saved this often (wall clock), so a crash keeps them"
+    )
 
     stream_max_frame_rate_hz: float = Field(default=20.0, gt=0.0, le=100.0)
     stream_sample_rate_hz: float = Field(default=100.0, gt=0.0, le=1000.0, description="decimated rate of stream frames")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from pathlib import Path
 
 import httpx
@@ -42,5 +43,34 @@ def test_restart_after_sigkill_marks_interrupted(tmp_path: Path) -> None:
                 assert run["reason"] == f"the server stopped while this run was {was}"
             assert http.get("/api/runs", params={"status": "interrupted"}).json()["total"] == 2
             assert not list((data / "signals").glob("*.tmp"))
+    finally:
+        stop_server(proc)
+
+
+def test_a_live_session_checkpoint_survives_sigkill(tmp_path: Path) -> None:
+    """A running live session's signals are checkpointed, so a crash keeps them."""
+    env = {"ENGINEBENCH_LIVE_CHECKPOINT_S": "0.5"}
+    proc, base = start_server(tmp_path / "data", env=env)
+    try:
+        c = httpx.Client(base_url=base, timeout=10.0)
+        run_id = c.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0}).json()["id"]
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            if any((tmp_path / "data" / "signals").glob(f"{run_id}-checkpoint.npz")):
+                break
+            time.sleep(0.1)
+        time.sleep(0.6)  # let the checkpoint's row update land too
+        os.killpg(os.getpgid(proc.pid), signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        stop_server(proc)
+    proc, base = start_server(tmp_path / "data", env=env)
+    try:
+        c = httpx.Client(base_url=base, timeout=10.0)
+        run = c.get(f"/api/runs/{run_id}").json()
+        assert run["status"] == "interrupted"
+        assert run["n_samples"] > 0
+        sig_doc = c.get(f"/api/runs/{run_id}/signals", params={"channels": "speed_rpm", "max_points": 100}).json()
+        assert sig_doc["source"] == "stored" and len(sig_doc["channels"]["speed_rpm"]) > 10
     finally:
         stop_server(proc)
