@@ -92,26 +92,25 @@ def _guarded_page(browser: Browser, base_url: str, width: int, height: int) -> t
     return page, errors, blocked
 
 
-@pytest.fixture
-def page_and_errors(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
-    page, errors, blocked = _guarded_page(browser, server, 1280, 800)
+def _checked_page(browser: Browser, server: str, width: int, height: int) -> Iterator[tuple[Page, PageErrors]]:
+    """A guarded page; afterwards fail on requests that left 127.0.0.1 and on console errors."""
+    page, errors, blocked = _guarded_page(browser, server, width, height)
     try:
         yield page, errors
     finally:
         page.context.close()
     assert not blocked, f"requests left 127.0.0.1: {blocked}"
     errors.check()
+
+
+@pytest.fixture
+def page_and_errors(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
+    yield from _checked_page(browser, server, 1280, 800)
 
 
 @pytest.fixture
 def wide_page(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
-    page, errors, blocked = _guarded_page(browser, server, 1920, 1080)
-    try:
-        yield page, errors
-    finally:
-        page.context.close()
-    assert not blocked, f"requests left 127.0.0.1: {blocked}"
-    errors.check()
+    yield from _checked_page(browser, server, 1920, 1080)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
