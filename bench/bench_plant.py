@@ -3,8 +3,10 @@
 Prints steps/s and the real-time factor of the compiled kernel end to end, where the
 time goes, the compile / warm-up cost (cold cache and warm cache, fresh processes),
 the aggregate rate of a 32-run sweep on both cores, and in the same run the ratios
-against python-control's ``input_output_response`` and a plain-Python loop driving the
-same step function.
+against a plain-Python loop driving the same step function and against python-control's
+``input_output_response`` in its two forms: the loop as a continuous-time system
+(:mod:`engine_core.plant.continuous`, each solve_ivp method, with its agreement with the
+kernel), and python-control driving the kernel's own discrete step.
 
 Run: ``python bench/bench_plant.py``
 """
@@ -103,9 +105,33 @@ def main() -> None:
 
     import control as ct
 
+    from engine_core.plant.continuous import speed_mode_system
+
+    # python-control as a nonlinear simulator: the loop as a continuous-time nlsys, the
+    # same 60 s chirp, each of solve_ivp's methods (RK45 is python-control's default).
+    b = make_bench(cfg)
+    loop, x0 = speed_mode_system(b)
+    ref, _ = make_bench(cfg).advance(inp.throttle_cmd_deg, inp.mode, inp.setpoint_rpm, inp.load_torque_nm)
+    u = np.vstack((inp.throttle_cmd_deg, inp.setpoint_rpm))
+    rates = {}
+    for method in ("RK45", "LSODA", "Radau", "BDF"):
+        t0 = time.perf_counter()
+        r = ct.input_output_response(loop, inp.time_s, u, x0, solve_ivp_method=method)
+        t_ct = (time.perf_counter() - t0) / n
+        rates[method] = 1 / t_ct
+        print(f"python-control {ct.__version__} input_output_response, continuous-time loop, {method}: {1 / t_ct:,.0f} steps/s "
+              f"(1 kHz samples); max |speed - kernel| {np.max(np.abs(r.outputs[0] - ref[L.O_SPEED])):.2f} rpm, "
+              f"|torque - kernel| {np.max(np.abs(r.outputs[1] - ref[L.O_TORQUE])):.2f} Nm; "
+              f"kernel end to end is {t_ct / (best / n):,.0f}x faster")
+    fastest = max(rates, key=rates.__getitem__)
+    print(f"against the fastest python-control solver ({fastest}) the kernel end to end is "
+          f"{(1 / rates[fastest]) / (best / n):,.0f}x faster (issue floor 1000x)")
+
+    # python-control as a loop driver: the kernel's own discrete step as the updfcn of a
+    # discrete-time nlsys (state + fuel buffer), speed as the one output.
     nx = L.N_STATES + L.DELAY_BUFFER_LEN
     for label, fn, n_ct in (("plain-Python step as updfcn", run_kernel.py_func, 1000),
-                            ("compiled step as updfcn", run_kernel, 2000)):
+                            ("compiled step as updfcn", run_kernel, 3000)):
         b = make_bench(cfg)
 
         def upd(t, x, u, params, b=b, fn=fn):
@@ -114,12 +140,15 @@ def main() -> None:
             step_once(b, round(t / 1e-3), fn)
             return np.concatenate((b.state, b.buffer))
 
-        sys_ = ct.nlsys(upd, None, inputs=1, states=nx, outputs=nx, dt=1e-3)
+        def speed(t, x, u, params):
+            return x[L.S_SPEED_RAD_S : L.S_SPEED_RAD_S + 1]
+
+        sys_ = ct.nlsys(upd, speed, inputs=1, states=nx, outputs=1, dt=1e-3)
         x0 = np.concatenate((b.state, b.buffer))
         t0 = time.perf_counter()
         ct.input_output_response(sys_, np.arange(n_ct) * 1e-3, np.zeros(n_ct), x0)
         t_ct = (time.perf_counter() - t0) / n_ct
-        print(f"python-control {ct.__version__} input_output_response ({label}): {1 / t_ct:,.0f} steps/s; "
+        print(f"python-control input_output_response, discrete-time loop driver ({label}): {1 / t_ct:,.0f} steps/s; "
               f"kernel end to end is {t_ct / (best / n):,.0f}x faster")
 
     with ProcessPoolExecutor(max_workers=2) as pool:
