@@ -28,6 +28,7 @@ from server.errors import error_response, install_error_handlers
 from server.hub import StreamHub
 from server.jobs import JobRunner
 from server.live import LiveManager
+from server.origin import OriginGuard
 from server.routes import live, meta, models, runs, static, stream
 from server.services import RunService
 from server.settings import Settings
@@ -149,6 +150,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     static.mount_web(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(OriginGuard, allowed_origins=tuple(settings.allowed_origins))
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
 

@@ -44,6 +44,10 @@ class Settings(BaseSettings):
     stream_max_frame_age_s: float = Field(default=2.0, gt=0.0, description="frames older than this are dropped unsent")
     stream_send_timeout_s: float = Field(default=10.0, gt=0.0, description="a client blocked this long is closed")
 
+    allowed_origins: list[str] = Field(
+        default_factory=list,
+        description="browser origins besides the server's own that may change state, e.g. a reverse proxy's (JSON list)",
+    )
     max_body_bytes: int = Field(default=1_000_000, ge=1024, description="largest request body accepted")
     signals_default_max_points: int = Field(default=2000, ge=10, le=1_000_000)
     warm_up: bool = Field(default=True, description="compile the simulator in every worker at start-up")
