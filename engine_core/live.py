@@ -135,14 +135,20 @@ class LiveSession:
             self.status, self.reason = "succeeded", f"reached the session limit of {self.config.max_duration_s:g} s"
         return rows
 
-    def stop(self, *, emergency: bool = False) -> None:
-        """End the session: a normal stop, or an emergency stop (throttle closed, fuel cut)."""
+    def stop(self, *, emergency: bool = False, unattended_s: float | None = None) -> None:
+        """End the session: a normal stop, an emergency stop (throttle closed, fuel cut), or
+        the watchdog's stop after ``unattended_s`` wall seconds with no client in control."""
         if self.status != "running":
             return
         if emergency:
             self.bench.state[L.S_FUEL_CUT] = 1.0
             self.status, self.reason = "cancelled", f"emergency stop by the operator at {self.time_s:.3f} s"
             self.events.append({"time_s": self.time_s, "kind": "emergency_stop", "message": self.reason})
+        elif unattended_s is not None:
+            self.status = "succeeded"
+            self.reason = (f"stopped at {self.time_s:.3f} s: no client held the control lease for {unattended_s:g} s "
+                           "(the operator's connection was lost)")
+            self.events.append({"time_s": self.time_s, "kind": "unattended_stop", "message": self.reason})
         else:
             self.status, self.reason = "succeeded", f"stopped by the operator at {self.time_s:.3f} s"
 

@@ -5,7 +5,9 @@ many 1 ms steps as wall time × ``realtime_factor`` calls for (catching up after
 tick, never more than one second of simulated time at once).  The simulator and its
 overspeed trip run in that loop, never in a client.  One client controls a session at a
 time through a lease token that expires after ``live_lease_s`` unless renewed; others
-watch the stream.  The emergency stop needs no lease.  At the end the full-resolution
+watch the stream.  The emergency stop needs no lease.  A watchdog stops a session once no
+client has held the lease for ``live_unattended_stop_s`` (a closed tab, a dead script),
+so a bench is never left running with nobody in control.  At the end the full-resolution
 rows are stored like any run.
 """
 
@@ -45,6 +47,7 @@ class LiveRun:
     lease_expires: float = 0.0
     thread: threading.Thread | None = None
     started_monotonic: float = 0.0
+    attended_monotonic: float = 0.0  # last time a client held the lease (or the start)
     checkpoint: threading.Thread | None = None
 
 
@@ -172,7 +175,8 @@ class LiveManager:
         factor = session.config.realtime_factor
         tick = self.settings.live_tick_s
         t0 = time.monotonic()
-        run.started_monotonic = t0
+        run.started_monotonic = run.attended_monotonic = t0
+        unattended_s = self.settings.live_unattended_stop_s
         steps_done = 0
         n_events = 0
         max_steps = int(MAX_CATCH_UP_S * 1000)
@@ -183,8 +187,13 @@ class LiveManager:
                 n = min(max(0, target - steps_done), max_steps)
                 with run.lock:
                     rows = session.advance(n) if n > 0 else None
+                    now = time.monotonic()
+                    if run.lease_token is not None and run.lease_expires > now:
+                        run.attended_monotonic = now
                     if run.stop_emergency is not None:
                         session.stop(emergency=run.stop_emergency)
+                    elif unattended_s > 0 and now - run.attended_monotonic > unattended_s:
+                        session.stop(unattended_s=unattended_s)
                     new_events = session.events[n_events:]
                     n_events = len(session.events)
                     status = session.status

@@ -34,6 +34,10 @@ class Settings(BaseSettings):
     max_live_sessions: int = Field(default=4, ge=1, le=64, description="interactive sessions running at once")
     live_lease_s: float = Field(default=30.0, gt=0.0, description="a control lease expires unless renewed within this")
     live_tick_s: float = Field(default=0.05, gt=0.0, le=1.0, description="wall-clock period of the live pacing loop")
+    live_unattended_stop_s: float = Field(
+        default=30.0, ge=0.0, le=86_400.0,
+        description="a live session stops once no client has held its control lease for this long (wall clock); 0 = never",
+    )
     live_checkpoint_s: float = Field(
         default=15.0, gt=0.0, le=3600.0, description="a running live session's signals are saved this often (wall clock), so a crash keeps them"
     )

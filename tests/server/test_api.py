@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import time
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -12,6 +13,8 @@ from fastapi.testclient import TestClient
 
 from engine_core.config import RUN_KINDS
 from engine_core.plant.layout import CHANNELS
+from server.app import create_app
+from server.settings import Settings
 from tests.server.conftest import wait_terminal
 
 ERROR_KEYS = {"status", "code", "message", "field"}
@@ -209,3 +212,22 @@ def test_live_session_in_process(client: TestClient) -> None:
     assert any(e["kind"] == "command" for e in run["events"])
     sig = client.get(f"/api/runs/{rid}/signals", params={"channels": "throttle_command_deg"}).json()
     assert sig["source"] == "stored" and sig["n_samples"] == run["n_samples"] > 0, (run, sig)
+
+
+def test_live_session_stops_once_nobody_holds_the_lease(tmp_path) -> None:
+    """The watchdog: a closed tab or a dead script never leaves a session running unattended."""
+    settings = Settings(data_dir=tmp_path / "data", max_workers=1, warm_up=False, live_lease_s=0.4, live_unattended_stop_s=1.0)
+    with TestClient(create_app(settings)) as c:
+        rid = c.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0}).json()["id"]
+        token = c.post(f"/api/runs/{rid}/lease").json()["token"]
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:  # renewed well within the lease: the session stays up
+            assert c.post(f"/api/runs/{rid}/lease", headers={"X-Lease-Token": token}).status_code == 200
+            time.sleep(0.1)
+        assert c.get(f"/api/runs/{rid}").json()["status"] == "running"
+        t_left = time.monotonic()  # the client goes away; the lease lapses after 0.4 s, the stop 1 s later
+        run = wait_terminal(c, rid, timeout_s=10)
+        assert 1.0 < time.monotonic() - t_left < 5.0
+        assert run["status"] == "succeeded" and "no client held the control lease for 1 s" in run["reason"], run["reason"]
+        assert [e["kind"] for e in run["events"]].count("unattended_stop") == 1
+        assert run["n_samples"] > 0

@@ -116,3 +116,8 @@ def wide_page(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]
 def pytest_sessionstart(session: pytest.Session) -> None:
     if SCREENSHOTS.exists():
         shutil.rmtree(SCREENSHOTS, ignore_errors=True)
+
+
+@pytest.fixture
+def phone_page(browser: Browser, server: str) -> Iterator[tuple[Page, PageErrors]]:
+    yield from _checked_page(browser, server, 390, 844)

@@ -211,3 +211,55 @@ def test_unknown_pages_are_handled(page_and_errors, route):
     expect(page.locator("main h1, main h2").first).to_be_visible()
     # a 404 fetch is logged by Chromium as a resource error; that is the expected answer here
     errors[:] = [e for e in errors if "404" not in e]
+
+
+def test_console_takes_over_a_session_it_did_not_start(page_and_errors, server, screenshots):
+    page, _ = page_and_errors
+    rid = httpx.post(f"{server}/api/runs", json={"kind": "live", "realtime_factor": 2.0, "label": "script session"}).json()["id"]
+    page.goto("/#/bench")
+    item = page.locator("#other-sessions li", has_text="script session")
+    expect(item).to_be_visible(timeout=TIMEOUT_MS)
+    expect(page.locator("#sb-conn")).to_contain_text("live session(s)", timeout=TIMEOUT_MS)
+    shot(page, screenshots, "bench-other-sessions")
+    item.get_by_role("button", name="Take control").click()
+    page.wait_for_function("window.stats.frames >= 3", timeout=TIMEOUT_MS)
+    expect(page.locator("#live-stop")).to_be_enabled()
+    # bumpless: torque control takes over at the dyno's present torque, not at 0 Nm; at 5 deg and
+    # 2000 rpm that is T_e - B w = 49.6 - 0.089 * 209.4 = 30.9 Nm (the shaft's friction takes the rest)
+    page.select_option("#mode-select", "torque")
+    assert 29.0 < float(page.input_value("#load-input")) < 33.0
+    page.wait_for_function("document.getElementById('sb-mode').textContent === 'torque'", timeout=TIMEOUT_MS)
+    speed = page.evaluate("window.stats.speed")
+    assert abs(speed - 2000.0) < 50.0, speed
+    page.click("#live-stop")
+    assert wait_run_done(server, rid)["status"] == "succeeded"
+
+
+def test_stale_invalid_setpoint_does_not_block_a_new_session(page_and_errors):
+    page, _ = page_and_errors
+    page.goto("/#/bench")
+    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
+    page.fill("input[name='realtime_factor']", "4")
+    page.click("#live-start")
+    page.wait_for_function("window.stats.frames >= 2", timeout=TIMEOUT_MS)
+    page.fill("#setpoint-input", "-100")
+    page.press("#setpoint-input", "Enter")  # refused next to the field, never sent
+    page.select_option("#mode-select", "torque")
+    page.keyboard.press("Escape")
+    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
+    page.click("#live-start")
+    page.wait_for_function("window.stats.status === 'running' && window.stats.frames >= 2", timeout=TIMEOUT_MS)
+    expect(page.locator("#session-msg")).to_have_text("")
+    page.keyboard.press("Escape")
+    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
+
+
+def test_phone_width_pages_do_not_scroll_sideways(phone_page, screenshots):
+    page, _ = phone_page
+    for route in ("bench", "history", "identify", "paper"):
+        page.goto(f"/#/{route}")
+        page.wait_for_load_state("networkidle")
+        width = page.evaluate("document.documentElement.scrollWidth")
+        assert width <= 390, (route, width)
+        expect(page.locator("nav a.active")).to_be_attached()
+        shot(page, screenshots, f"phone-{route}")

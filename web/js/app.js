@@ -52,6 +52,7 @@ async function route() {
     }
     return;
   }
+  $$("nav a").forEach((a) => a.classList.remove("active"));
   main().replaceChildren(el("div", { class: "panel" }, el("h2", { text: "Page not found" }),
     el("p", {}, "No page at ", el("code", { text: hash }), ". ", el("a", { href: "#/bench", text: "Go to the bench" }))));
 }
@@ -61,7 +62,7 @@ async function pollHealth() {
   try {
     const h = await api.health();
     conn.className = "sb-item ok";
-    conn.querySelector(".sb-v").textContent = `server ok · ${h.active_jobs} job(s)`;
+    conn.querySelector(".sb-v").textContent = `server ok · ${h.active_jobs} job(s) · ${h.live_sessions} live session(s)`;
   } catch {
     conn.className = "sb-item bad";
     conn.querySelector(".sb-v").textContent = "server unreachable";

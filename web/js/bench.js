@@ -19,7 +19,8 @@ export async function renderBench(root, { tab }) {
 // ---------------------------------------------------------------------------------------
 function renderLive(root) {
   const stats = (window.stats = { frames: 0, points: 0, speed: null, runId: null, status: "idle", dropped: 0, events: [] });
-  const st = { runId: null, token: null, stream: null, leaseTimer: null, running: false, tripped: false, warn: false, limits: null, mode: null, rtf: null, reconnects: 0, lastT: null };
+  const st = { runId: null, token: null, stream: null, leaseTimer: null, running: false, tripped: false, warn: false, limits: null, mode: null, rtf: null, reconnects: 0, lastT: null,
+    lastSpeed: null, lastDynoTorque: null };
 
   // ---- setup (session config) ----
   const setup = buildForm([
@@ -182,6 +183,8 @@ function renderLive(root) {
     const last = (k) => (ch[k] && ch[k].length ? ch[k][ch[k].length - 1] : null);
     for (const [k, t] of Object.entries(tiles)) { const v = last(k); if (v !== null) t.v.textContent = fmt(v, t.d); }
     stats.speed = last("speed_rpm");
+    if (stats.speed !== null) st.lastSpeed = stats.speed;
+    if (last("dyno_torque_nm") !== null) st.lastDynoTorque = last("dyno_torque_nm");
     const m = last("dyno_mode");
     if (m !== null) st.mode = MODE_BY_CODE[m] || m;
     const meas = ch.speed_measured_rpm ? Math.max(...ch.speed_measured_rpm.filter((x) => x !== null)) : null;
@@ -198,6 +201,7 @@ function renderLive(root) {
     if (kind === "overspeed_warning") showWarning(true, `Overspeed warning at ${fmt(ev.time_s, 2)} s: ${ev.message || "measured speed above the warning threshold"}`);
     else if (kind === "trip") showTrip(`Overspeed trip at ${fmt(ev.time_s, 2)} s: ${ev.message || ""}`);
     else if (kind === "emergency_stop") toast("Emergency stop executed", "bad");
+    else if (kind === "unattended_stop") toast("Session stopped: nobody held the control lease", "bad");
   }
   async function onEnd(end) {
     stats.status = end.status;
@@ -234,10 +238,10 @@ function renderLive(root) {
       },
     });
   }
-  async function backfill(t0) {
+  async function backfill(t0, runId = st.runId) {
     try {
       const names = [...new Set(charts.flatMap((c) => c.channels.map((x) => x.name)).concat(["dyno_mode", "speed_measured_rpm"]))];
-      const sig = await api.signals(st.runId, { channels: names, t0: t0 ?? undefined, maxPoints: 3000 });
+      const sig = await api.signals(runId, { channels: names, t0: t0 ?? undefined, maxPoints: 3000 });
       if (sig.t.length) onFrame({ t: sig.t, channels: sig.channels, dropped: stats.dropped, status: stats.status });
     } catch { /* the stream fills in */ }
   }
@@ -274,13 +278,20 @@ function renderLive(root) {
     if (!setup.validate()) return;
     const cfg = nest(setup.values());
     cfg.kind = "live";
-    cfg.dyno = { ...cfg.dyno, mode: mode._input.value, setpoint_rpm: Number(setpoint._input.value) || 2000 };
+    if (validateField(setpoint)) {
+      // the setpoint matters only in speed mode; elsewhere a stale invalid entry is reset
+      if (mode._input.value === "speed") { sessionMsg.textContent = `Speed setpoint: ${setpoint._err.textContent}`; return; }
+      setpoint._input.value = 2000;
+      setFieldError(setpoint, "");
+    }
+    cfg.dyno = { ...cfg.dyno, mode: mode._input.value, setpoint_rpm: Number(setpoint._input.value) };
     startBtn.disabled = true;
-    for (const c of charts) c.clear();
-    Object.assign(stats, { frames: 0, points: 0, speed: null, dropped: 0, events: [], tripAcknowledged: false });
-    st.lastT = null;
     try {
       const created = await api.createRun(cfg);
+      for (const c of charts) c.clear();
+      Object.assign(stats, { frames: 0, points: 0, speed: null, dropped: 0, events: [], tripAcknowledged: false });
+      st.lastT = null;
+      for (const t of Object.values(tiles)) t.v.textContent = "—";
       const run = await api.getRun(created.id);
       await attach(run, null);
       toast("Live session started", "ok");
@@ -334,9 +345,13 @@ function renderLive(root) {
   thr._input.addEventListener("keydown", (e) => { if (e.key === "Enter") { e.preventDefault(); if (!validateField(thr)) setThrottle(Number(thr._input.value), { immediate: true }); } });
   thr._input.addEventListener("change", () => { if (!validateField(thr)) setThrottle(Number(thr._input.value), { immediate: true }); });
   mode._input.addEventListener("change", () => {
-    showMode();
+    // bumpless: speed control holds the present speed, torque control the present dyno torque;
+    // the operator then moves the setpoint or the load from there
     const m = mode._input.value;
     const cmd = { dyno_mode: m };
+    if (m === "speed" && st.lastSpeed !== null) setpoint._input.value = Math.min(8000, Math.max(0, Math.round(st.lastSpeed / 10) * 10));
+    if (m === "torque" && st.lastDynoTorque !== null) load._input.value = Math.min(300, Math.max(-300, Math.round(st.lastDynoTorque * 10) / 10));
+    showMode();
     if (m === "speed" && !validateField(setpoint)) cmd.setpoint_rpm = Number(setpoint._input.value);
     if (m === "torque" && !validateField(load)) cmd.load_torque_nm = Number(load._input.value);
     command(cmd);
@@ -383,11 +398,38 @@ function renderLive(root) {
     if (saved && saved.id) {
       try {
         const run = await api.getRun(saved.id);
-        if (run.status === "running") { await backfill(); await attach(run, saved.token); }
+        if (run.status === "running") { await backfill(undefined, run.id); await attach(run, saved.token); }
         else sessionStorage.removeItem(SAVED);
       } catch { sessionStorage.removeItem(SAVED); }
     }
+    if (!st.running) await listOtherSessions();
   })();
+
+  // live sessions this tab did not start (another tab, a script): take control or stop them
+  async function listOtherSessions() {
+    let list;
+    try { list = await api.listRuns({ kind: "live", status: "running", limit: 20, sort: "-created_at" }); } catch { return; }
+    if (!list.items.length || st.running) return;
+    const rows = list.items.map((r) => {
+      const take = el("button", { class: "btn small", text: "Take control", title: "Attach this console (needs the control lease to be free)" });
+      const end = el("button", { class: "btn small", text: "Stop", title: "End the session normally (allowed while nobody holds the lease)" });
+      const msg = el("span", { class: "form-error" });
+      take.addEventListener("click", async () => {
+        msg.textContent = "";
+        try { const run = await api.getRun(r.id); await backfill(undefined, r.id); await attach(run, null); }
+        catch (e) { st.running = false; refreshButtons(); msg.textContent = humanize(e); }
+      });
+      end.addEventListener("click", async () => {
+        msg.textContent = "";
+        try { await api.stop(r.id, null); li.remove(); } catch (e) { msg.textContent = humanize(e); }
+      });
+      const li = el("li", {}, el("a", { href: `#/runs/${r.id}`, text: r.label || r.id.slice(0, 8) }),
+        el("span", { class: "muted", text: ` started ${new Date(r.created_at).toLocaleTimeString()} ` }), take, " ", end, " ", msg);
+      return li;
+    });
+    sessionInfo.replaceChildren(el("div", { text: `${list.items.length} live session(s) running without this console:` }),
+      el("ul", { class: "run-list", id: "other-sessions" }, rows));
+  }
   stats.chartPoints = () => charts.map((c) => c.pointCount());
 
   return () => {

@@ -47,7 +47,10 @@ export function baseLayout({ title, yTitle, xTitle = "time [s]", uirevision = "k
   };
 }
 
-export const plotConfig = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
+// On touch screens plotly shows its toolbar permanently, over titles and legends; there it
+// is left out (pinch zooms, double tap resets).
+export const plotConfig = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"],
+  ...(window.matchMedia("(hover: none)").matches ? { displayModeBar: false } : {}) };
 
 /**
  * A live strip chart: a few channels against sim time, extended at ~10 Hz from buffered stream
