@@ -103,7 +103,7 @@ class LiveSession:
             d.setpoint_rpm if setpoint_rpm is None else float(setpoint_rpm),
             d.load_torque_nm if load_torque_nm is None else float(load_torque_nm),
         )
-        self.events.append({"time_s": self.time_s, "kind": "command", "message": str(self.demand)})
+        self.events.append({"time_s": self.time_s, "kind": "command", "message": _describe_change(d, self.demand)})
         return self.demand
 
     def advance(self, n_steps: int) -> np.ndarray:
@@ -162,3 +162,18 @@ class LiveSession:
         if len(self._blocks) > 1:
             self._blocks[:] = [np.concatenate(self._blocks)]
         return self._blocks[0]
+
+
+def _describe_change(old: LiveCommand, new: LiveCommand) -> str:
+    """An operator command as the event log shows it, e.g. ``throttle 5 -> 12.5 deg; dyno mode speed -> torque``."""
+    parts = [
+        f"{label} {a:g} -> {b:g}{unit}" if isinstance(a, float) else f"{label} {a} -> {b}"
+        for label, a, b, unit in (
+            ("throttle", old.throttle_deg, new.throttle_deg, " deg"),
+            ("dyno mode", old.dyno_mode, new.dyno_mode, ""),
+            ("speed setpoint", old.setpoint_rpm, new.setpoint_rpm, " rpm"),
+            ("load torque", old.load_torque_nm, new.load_torque_nm, " Nm"),
+        )
+        if a != b
+    ]
+    return "operator: " + ("; ".join(parts) if parts else "no change")

@@ -272,7 +272,7 @@ class LiveManager:
             row.status, row.reason, row.finished_at, row.wall_duration_s = status, reason, utcnow(), wall_s
             row.events, row.signals_file, row.n_samples = events, signals_file, n
             row.sim_duration_s = float(n) / 1000.0
-            row.progress = min(1.0, row.sim_duration_s / session.config.max_duration_s)
+            row.progress = 1.0  # ended: whatever the reason, nothing is left to run
             row.summary = _live_summary(rows)
             db_session.add(row)
 

@@ -209,7 +209,7 @@ def test_live_session_in_process(client: TestClient) -> None:
     assert client.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
     run = wait_terminal(client, rid)
     assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator")
-    assert any(e["kind"] == "command" for e in run["events"])
+    assert [e["message"] for e in run["events"] if e["kind"] == "command"] == ["operator: throttle 5 -> 12.5 deg"]
     sig = client.get(f"/api/runs/{rid}/signals", params={"channels": "throttle_command_deg"}).json()
     assert sig["source"] == "stored" and sig["n_samples"] == run["n_samples"] > 0, (run, sig)
 

@@ -199,7 +199,10 @@ function renderLive(root) {
     const kind = ev.kind || ev.event;
     if (kind === "trip") st.stopping = true; // stop sending commands at once
     if (kind === "overspeed_warning") showWarning(true, `Overspeed warning at ${fmt(ev.time_s, 2)} s: ${ev.message || "measured speed above the warning threshold"}`);
-    else if (kind === "trip") showTrip(`Overspeed trip at ${fmt(ev.time_s, 2)} s: ${ev.message || ""}`);
+    else if (kind === "trip") {
+      const limit = st.limits ? ` above the ${st.limits.overspeed_trip_rpm} rpm trip threshold` : "";
+      showTrip(`measured speed${limit} at ${fmt(ev.time_s, 2)} s: throttle closed, fuel cut, dyno braking`);
+    }
     else if (kind === "emergency_stop") toast("Emergency stop executed", "bad");
     else if (kind === "unattended_stop") toast("Session stopped: nobody held the control lease", "bad");
   }

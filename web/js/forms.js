@@ -39,7 +39,8 @@ export function batchSpecs() {
     { path: "dyno.load.start_nm", label: "Load start", unit: "Nm", type: "number", min: -300, max: 300, value: 10, show: loadIs("ramp") },
     { path: "dyno.load.end_nm", label: "Load end", unit: "Nm", type: "number", min: -300, max: 300, value: 70, show: loadIs("ramp") },
     { path: "dyno.load.start_s", label: "Ramp start", unit: "s", type: "number", min: 0, max: 86400, value: 2, show: loadIs("ramp", "sine") },
-    { path: "dyno.load.end_s", label: "Ramp end", unit: "s", type: "number", min: 0, max: 86400, value: 8, show: loadIs("ramp") },
+    { path: "dyno.load.end_s", label: "Ramp end", unit: "s", type: "number", min: 0, max: 86400, value: 8, show: loadIs("ramp"),
+      check: (v) => { const s = Number(document.querySelector('[data-field="dyno.load.start_s"] input')?.value); return Number.isFinite(s) && v <= s ? "must be later than the ramp start" : ""; } },
     { path: "dyno.load.initial_nm", label: "Initial load", unit: "Nm", type: "number", min: -300, max: 300, value: 10, show: loadIs("steps") },
     { path: "dyno.load.steps", label: "Load steps (time:torque; …)", unit: "s:Nm", type: "text", value: "2:30; 5:50", check: pairsCheck(-300, 300, "Nm"), show: loadIs("steps") },
     { path: "dyno.load.offset_nm", label: "Sine offset", unit: "Nm", type: "number", min: -300, max: 300, value: 40, show: loadIs("sine") },
@@ -54,7 +55,11 @@ export function batchSpecs() {
     { path: "throttle.end_deg", label: "Ramp end", unit: "deg", type: "number", min: 0, max: 90, value: 15, show: isT("ramp") },
     { path: "throttle.offset_deg", label: "Offset", unit: "deg", type: "number", min: 0, max: 90, value: 8, show: isExc },
     { path: "throttle.amplitude_deg", label: "Amplitude", unit: "deg", type: "number", min: 0, max: 45, value: 2, show: isExc,
-      check: (a) => { const o = Number(document.querySelector('[data-field="throttle.offset_deg"] input')?.value); return Number.isFinite(o) && (o - a < 0 || o + a > 90) ? `offset ± amplitude spans ${o - a}..${o + a} deg; it must stay within 0–90 deg` : ""; } },
+      check: (a) => {
+        const raw = document.querySelector('[data-field="throttle.offset_deg"] input')?.value ?? "";
+        const o = Number(raw);
+        return raw.trim() !== "" && Number.isFinite(o) && (o - a < 0 || o + a > 90) ? `offset ± amplitude spans ${o - a}..${o + a} deg; it must stay within 0–90 deg` : "";
+      } },
     { path: "throttle.start_s", label: "Start time", unit: "s", type: "number", min: 0, max: 86400, value: 1, show: isT("ramp", "chirp", "multisine", "prbs") },
     { path: "throttle.end_s", label: "Ramp end time", unit: "s", type: "number", min: 0, max: 86400, value: 6, show: isT("ramp"),
       check: (v) => { const s = Number(document.querySelector('[data-field="throttle.start_s"] input')?.value); return Number.isFinite(s) && v <= s ? "must be later than the start time" : ""; } },
