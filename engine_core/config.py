@@ -385,6 +385,13 @@ class CruiseConfig(RunBase, CruiseDesignConfig):
     load: LoadProfile = Field(default_factory=lambda: PAPER_RAMP_UP)
     controllers: list[ControllerKind] = Field(default=["fixed_pid", "gain_scheduled", "gain_scheduled_dob"], min_length=1, max_length=4)
     band_rpm: Annotated[float, Field(gt=0.0, le=500.0, description="recovery band around the reference [rpm]")] = 5.0
+    model_ids: list[Annotated[str, Field(max_length=64)]] = Field(
+        default_factory=list, max_length=14,
+        description="stored SS and TF models (GET /api/models) of scheduling points; points without both are identified",
+    )
+    models: list[dict[str, Any]] = Field(
+        default_factory=list, max_length=14, description="embedded model documents; the server fills these from model_ids"
+    )
 
     @field_validator("load")
     @classmethod

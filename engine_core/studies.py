@@ -145,13 +145,71 @@ def _design_progress(progress: Progress, should_cancel: CancelCheck, f0: float, 
     return report
 
 
+def stored_scheduling_models(cfg: CruiseConfig) -> dict[float, tuple[IdentifiedModel, IdentifiedModel, dict[str, Any]]]:
+    """The scheduling points a cruise config brings stored models for: throttle -> (SS, TF, source).
+
+    Each point needs one SS model (for the PID tuning) and one TF model (for the observer),
+    identified at that throttle and at the config's speed.  A bad set raises
+    :class:`ConfigError` naming ``model_ids.<k>``.
+    """
+    if cfg.model_ids and not cfg.models:
+        raise ConfigError("model_ids", "stored models are resolved by the run history; submit this run through the REST API")
+    points = sorted({*cfg.schedule_throttle_deg, cfg.fixed_throttle_deg})
+    found: dict[float, dict[str, tuple[IdentifiedModel, str]]] = {}
+    for k, doc in enumerate(cfg.models):
+        name = f"model_ids.{k}" if k < len(cfg.model_ids) else f"models.{k}"
+        ref = cfg.model_ids[k] if k < len(cfg.model_ids) else f"models[{k}]"
+        try:
+            method, model = str(doc["method"]), model_from_dict(doc["model"])
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+            raise ConfigError(name, f"not a stored model document ({type(exc).__name__}: {exc})") from exc
+        if method not in ("ss", "tf"):
+            raise ConfigError(name, f"{ref} is a {method} model; a cruise design takes SS and TF models")
+        speed = (doc.get("operating_point") or {}).get("speed_rpm")
+        if speed is not None and abs(float(speed) - cfg.speed_rpm) > 1e-6:
+            raise ConfigError(name, f"{ref} was identified at {float(speed):g} rpm; this design holds {cfg.speed_rpm:g} rpm")
+        match = [a for a in points if abs(a - float(model.u_offset)) < 1e-6]
+        if not match:
+            raise ConfigError(name, f"{ref} was identified at {float(model.u_offset):g} deg, which is not a scheduling point "
+                                    f"({', '.join(f'{a:g}' for a in points)} deg)")
+        if method in found.setdefault(match[0], {}):
+            raise ConfigError(name, f"{ref} is a second {method} model of the {match[0]:g} deg point")
+        found[match[0]][method] = (model, ref)
+    for a, ms in found.items():
+        if set(ms) != {"ss", "tf"}:
+            have = next(iter(ms))
+            raise ConfigError("model_ids", f"the {a:g} deg point has a {have} model only: give it an SS and a TF model")
+    out = {}
+    for a, ms in found.items():
+        methods = {}
+        for method, (model, _) in ms.items():
+            entry: dict[str, Any] = {"fit_percent_steps": None, "fit_percent_estimation": model.report.fit_percent}
+            zeros = getattr(model, "zeros", None)
+            if zeros is not None:
+                entry["zeros"] = [[float(np.real(z)), float(np.imag(z))] for z in zeros]
+            methods[method] = entry
+        source = {"source": "stored models", "model_ids": [ms["ss"][1], ms["tf"][1]], "methods": methods}
+        out[a] = (ms["ss"][0], ms["tf"][0], source)
+    return out
+
+
 def cruise_study(cfg: CruiseConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
-    """Design the scheduled controllers and run each requested controller against the load."""
-    design = design_cruise(cfg, seed=cfg.seed, progress=_design_progress(progress, should_cancel, 0.02, 0.5))
+    """Design the scheduled controllers and run each requested controller against the load.
+
+    Scheduling points with stored models (``model_ids``) use them; the others are
+    identified, and their SS and TF models are stored with the run.
+    """
+    stored = stored_scheduling_models(cfg)
+    design = design_cruise(cfg, seed=cfg.seed, identified=stored, progress=_design_progress(progress, should_cancel, 0.02, 0.5))
     metrics, channels = _cruise_runs(design, list(cfg.controllers), {"run": cfg.load}, cfg.duration_s, cfg.seed, cfg.band_rpm,
                                      progress, 0.5, 1.0, should_cancel)
-    summary = {"design": design.summary(), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm}
-    models = [{"name": f"ss @ {p.throttle_deg:g} deg (cruise design)", "method": "ss", "model": p.ss_model.to_dict()} for p in design.points]
+    summary = {"design": design.summary(), "metrics": metrics["run"], "speed_rpm": cfg.speed_rpm, "model_ids": list(cfg.model_ids)}
+    models = [
+        {"name": f"{method} @ {p.throttle_deg:g} deg / {cfg.speed_rpm:g} rpm (cruise design)", "method": method,
+         "model": model.to_dict(), "operating_point": {"throttle_deg": p.throttle_deg, "speed_rpm": cfg.speed_rpm}}
+        for p in design.points if p.throttle_deg not in stored
+        for method, model in (("ss", p.ss_model), ("tf", p.tf_model))
+    ]
     return summary, channels, _units_of(channels), models
 
 

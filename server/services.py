@@ -157,8 +157,8 @@ class RunService:
         )
 
     def _resolve_models(self, doc: Any) -> Any:
-        """Embed the stored models a validation run references by id (``model_ids``)."""
-        if not (isinstance(doc, dict) and doc.get("kind") == "validation" and doc.get("model_ids")):
+        """Embed the stored models a validation or cruise run references by id (``model_ids``)."""
+        if not (isinstance(doc, dict) and doc.get("kind") in ("validation", "cruise") and doc.get("model_ids")):
             return doc
         ids = doc["model_ids"]
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):

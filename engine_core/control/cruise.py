@@ -74,6 +74,8 @@ class CruiseDesign:
             "points": [
                 {
                     "throttle_deg": p.throttle_deg,
+                    "model_source": p.identification.get("source", "identified"),
+                    "model_ids": p.identification.get("model_ids", []),
                     "gains": p.gains.__dict__,
                     "loop": p.report.to_dict(),
                     "ss_fit_percent_steps": p.identification["methods"]["ss"].get("fit_percent_steps"),

@@ -254,7 +254,8 @@ def run_identification(
             entry["poles"] = [[float(np.real(p)), float(np.imag(p))] for p in poles]
             entry["minimum_phase"] = bool(getattr(model, "is_minimum_phase", False))
         summary["methods"][method] = entry
-        models.append({"name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm", "method": method, "model": model.to_dict()})
+        models.append({"name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm", "method": method, "model": model.to_dict(),
+                       "operating_point": {"throttle_deg": u0, "speed_rpm": config.speed_rpm}})
     summary["held_out_traces"] = traces
     summary["elapsed_s"] = time.perf_counter() - t_start
     channels = dict(est.channels)

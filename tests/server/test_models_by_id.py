@@ -43,3 +43,22 @@ def test_deeply_nested_body_is_a_422_not_a_500(client: TestClient) -> None:
     r = client.post("/api/runs", content=b"[" * 100_000, headers={"content-type": "application/json"})
     assert r.status_code == 422
     assert r.json()["error"]["field"] == "<body>"
+
+
+def test_cruise_reuses_the_models_of_an_earlier_cruise_run_by_id(client: TestClient) -> None:
+    doc = {"kind": "cruise", "duration_s": 4.0, "controllers": ["gain_scheduled"], "schedule_throttle_deg": [3.0, 5.0]}
+    first = wait_terminal(client, client.post("/api/runs", json=doc).json()["id"], timeout_s=120.0)
+    assert first["status"] == "succeeded", first["reason"]
+    models = client.get("/api/models", params={"run_id": first["id"]}).json()["items"]
+    assert len(models) == 4  # SS and TF at 3 and 5 deg
+    r = client.post("/api/runs", json={**doc, "model_ids": [m["id"] for m in models]})
+    assert r.status_code == 201, r.text
+    second = wait_terminal(client, r.json()["id"], timeout_s=120.0)
+    assert second["status"] == "succeeded", second["reason"]
+    points = second["summary"]["design"]["points"]
+    assert [p["model_source"] for p in points] == ["stored models", "stored models"]
+    assert [p["gains"] for p in points] == [p["gains"] for p in first["summary"]["design"]["points"]]
+    assert client.get("/api/models", params={"run_id": second["id"]}).json()["total"] == 0
+    # an unknown id is refused with the entry named, before anything runs
+    bad = client.post("/api/runs", json={**doc, "model_ids": ["nope"]})
+    assert bad.status_code == 422 and bad.json()["error"]["field"] == "model_ids.0"

@@ -316,3 +316,36 @@ def test_paper_run_tables_beside_paper(wide_page, screenshots):
     assert n_traces(page, "paper-loop-bode") == 4 * n_points  # (PID, PID + DOB) x (magnitude, phase)
     page.locator("#paper-loop-bode").screenshot(path=str(screenshots / "paper-loop-bode.png"))
     shot(page, screenshots, "paper-results-1920")
+
+
+def test_cruise_schedules_on_stored_models(page_and_errors, screenshots):
+    page, _ = page_and_errors
+    first = _post_run(page, {"kind": "cruise", "label": "ui cruise model source", "duration_s": 4, "controllers": ["gain_scheduled"],
+                             "schedule_throttle_deg": [3, 5]})
+    assert _wait_run(page, first, timeout_s=120)["status"] == "succeeded"
+    items = page.request.get(f"/api/models?run_id={first}").json()["items"]
+    ids = {m["name"].split(" deg")[0].replace(" @ ", ""): m["id"] for m in items}  # "ss3", "tf3", "ss5", "tf5"
+    assert sorted(ids) == ["ss3", "ss5", "tf3", "tf5"], ids
+    page.goto("/#/cruise")
+    page.wait_for_function("window.kindView && window.kindView.page === 'cruise' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS)
+    fill(page, "label", "ui cruise on stored 3 deg models")
+    fill(page, "schedule_throttle_deg", "3, 5")
+    fill(page, "duration_s", "4")
+    for c in ("fixed_pid", "gain_scheduled_dob"):
+        page.uncheck(f"[data-field='controllers'] input[value='{c}']")
+    picker = page.locator("[data-field='model_ids']")
+    expect(picker).to_be_hidden()
+    page.select_option("[data-field='model_source'] select", "stored")
+    expect(picker).to_be_visible()
+    box = lambda mid: picker.locator(f"tr[data-value='{mid}'] input[type=checkbox]")  # noqa: E731
+    box(ids["ss3"]).check()
+    expect(picker.locator(".field-error")).to_contain_text("needs an SS and a TF model")
+    box(ids["tf3"]).check()
+    expect(picker.locator(".field-error")).to_have_text("")
+    page.click("#kind-run")
+    wait_results(page)
+    # 3 deg is scheduled on the stored models, 5 deg was identified by this run
+    expect(page.locator("#design-table tr[data-point='3'][data-source='stored']")).to_have_count(1)
+    expect(page.locator("#design-table tr[data-point='5'][data-source='identified']")).to_have_count(1)
+    expect(page.locator("#design-table tr[data-point='3'] td").first).to_contain_text("stored models")
+    shot(page, screenshots, "cruise-stored-models")

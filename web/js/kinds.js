@@ -126,7 +126,7 @@ const PAGES = {
       delete x.model_source;
       return nest(x);
     },
-    mount: mountModelPicker,
+    mount: mountModelPicker((m) => VALIDATABLE.includes(m), "models are not validated in the torque loop (SS, NARX and HW are)"),
   },
   cruise: {
     kind: "cruise", title: "Cruise",
@@ -134,6 +134,11 @@ const PAGES = {
     specs: (f) => [
       { path: "label", label: "Label", type: "text", value: "", maxLength: 200, placeholder: "optional" },
       { path: "speed_rpm", label: "Speed reference", unit: "rpm", type: "number", min: 800, max: 3500, value: 2000, step: 50 },
+      { path: "model_source", label: "Scheduling models", type: "select", wide: true, value: "identify",
+        options: [["identify", "Identify SS and TF models at each scheduling point"], ["stored", "Stored SS and TF models (from earlier runs)"]] },
+      { path: "model_ids", label: "Stored models (one SS and one TF per scheduling point; points left out are identified)", type: "picker", wide: true,
+        show: (v) => !identifyNew(v), columns: ["Model", "Type", "Operating point", "Run", "Created"],
+        empty: "No stored models yet: run an identification (SS and TF) or a cruise run first.", check: (ids) => checkCruiseModels(ids, f) },
       { path: "duration_s", label: "Duration", unit: "s", type: "number", min: 0, minExclusive: true, max: 600, value: 30, step: 1 },
       { path: "load.type", label: "Load profile", type: "select", value: "paper_up",
         options: [["paper_up", "Paper ramp up (10 → 70 Nm)"], ["paper_down", "Paper ramp down (70 → 10 Nm)"], ["ramp", "Ramp (custom)"], ["steps", "Steps"], ["sine", "Sine"], ["table", "Table (time, torque)"]] },
@@ -171,9 +176,11 @@ const PAGES = {
       const doc = { label: v.label, seed: v.seed, speed_rpm: v.speed_rpm, duration_s: v.duration_s, controllers: v.controllers, ms_max: v.ms_max, band_rpm: v.band_rpm,
         schedule_throttle_deg: parseList(v.schedule_throttle_deg), noise: { speed_noise_rpm: v["noise.speed_noise_rpm"] },
         dob: dropNull({ q_cutoff_hz: v["dob.q_cutoff_hz"], q_order: v["dob.q_order"], model: v["dob.model"] }), load: cruiseLoad(v) };
+      if (!identifyNew(v)) doc.model_ids = v.model_ids;
       return doc;
     },
     preview: "load",
+    mount: mountModelPicker((m) => ["ss", "tf"].includes(m), "models do not schedule a cruise controller (SS and TF models do)"),
   },
   paper: {
     kind: "paper", title: "Paper",
@@ -186,7 +193,7 @@ const PAGES = {
   },
 };
 
-// ---- stored-model picker (Validate) ----
+// ---- stored-model picker (Validate, Cruise) ----
 const identifyNew = (v) => v.model_source !== "stored";
 const VALIDATABLE = ["ss", "narx", "hw"];
 const storedModels = new Map(); // id -> {id, run_id, name, created_at, method, throttle_deg, speed_rpm}
@@ -213,7 +220,30 @@ function checkStoredModels(ids) {
   return "";
 }
 
-async function mountModelPicker(form, query) {
+/** Stored models for a cruise design: one SS and one TF per scheduling point, at the design's speed. */
+function checkCruiseModels(ids, f) {
+  if (!ids.length) return "choose the SS and TF models of at least one scheduling point";
+  const points = parseList(f().val("schedule_throttle_deg") || "");
+  const speed = f().num("speed_rpm");
+  const byPoint = new Map();
+  for (const m of ids.map((id) => storedModels.get(id)).filter(Boolean)) {
+    if (m.method && !["ss", "tf"].includes(m.method)) return `${m.name}: only SS and TF models schedule a cruise controller`;
+    if (m.speed_rpm !== null && Number.isFinite(speed) && m.speed_rpm !== speed) return `${m.name} was identified at ${m.speed_rpm} rpm; the speed reference is ${speed} rpm`;
+    if (m.throttle_deg === null) continue;
+    if (points.length && !points.includes(m.throttle_deg)) return `${m.name}: ${m.throttle_deg} deg is not a scheduling point (${points.join(", ")} deg)`;
+    const got = byPoint.get(m.throttle_deg) || [];
+    if (got.includes(m.method)) return `two ${METHOD_SHORT[m.method] || m.method} models are chosen for ${m.throttle_deg} deg`;
+    byPoint.set(m.throttle_deg, [...got, m.method]);
+  }
+  for (const [a, got] of byPoint) if (got.length !== 2) return `the ${a} deg point needs an SS and a TF model (only ${METHOD_SHORT[got[0]] || got[0]} is chosen)`;
+  return "";
+}
+
+function mountModelPicker(pickable, notPickable) {
+  return (form, query) => mountPicker(form, query, pickable, notPickable);
+}
+
+async function mountPicker(form, query, pickable, notPickable) {
   const wrap = form.byPath.get("model_ids");
   const box = wrap._input;
   const preset = (query.get("models") || "").split(",").filter(Boolean);
@@ -224,7 +254,7 @@ async function mountModelPicker(form, query) {
     const items = list.items.map((m) => {
       const info = { ...m, ...parseModelName(m.name) };
       storedModels.set(m.id, info);
-      const disabled = info.method && !VALIDATABLE.includes(info.method) ? `${METHOD_SHORT[info.method] || info.method} models are not validated in the torque loop (SS, NARX and HW are)` : "";
+      const disabled = info.method && !pickable(info.method) ? `${METHOD_SHORT[info.method] || info.method} ${notPickable}` : "";
       return { value: m.id, title: `${m.name} (model ${m.id})`, disabled, cells: [
         el("span", { class: "model-name", text: m.name || m.id }),
         info.method ? el("span", { class: "method-name" }, el("span", { class: "swatch", style: `background:${METHOD_COLORS[info.method] || "#6b7889"}` }), ` ${METHOD_SHORT[info.method] || info.method}`) : el("span", { class: "muted", text: "?" }),

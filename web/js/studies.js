@@ -434,7 +434,10 @@ export function designTable(design, { id = "design-table" } = {}) {
     { num: l.phase_margin_deg, d: 1 }, { num: l.crossover_rad_s, d: 2 }, l.stable ? flag("stable", "ok") : flag("unstable", "bad")];
   const rows = (design.points || []).map((p) => {
     const nmp = (p.ss_zeros || []).filter((z) => Math.hypot(z[0], z[1]) > 1).length;
-    return { attrs: { "data-point": p.throttle_deg }, cells: [`${fmt(p.throttle_deg, 1)} deg`, { num: g(p).kp_deg_per_rpm, prec: 3 }, { num: g(p).ki_deg_per_rpm_s, prec: 3 }, { num: g(p).kd_deg_s_per_rpm, prec: 3 },
+    const stored = p.model_source === "stored models";
+    const point = stored ? el("span", { class: "stored-point", title: `stored models ${(p.model_ids || []).join(", ")}`, text: `${fmt(p.throttle_deg, 1)} deg · stored models` })
+      : `${fmt(p.throttle_deg, 1)} deg`;
+    return { attrs: { "data-point": p.throttle_deg, "data-source": stored ? "stored" : "identified" }, cells: [point, { num: g(p).kp_deg_per_rpm, prec: 3 }, { num: g(p).ki_deg_per_rpm_s, prec: 3 }, { num: g(p).kd_deg_s_per_rpm, prec: 3 },
       ...loopCells(p.loop || {}), { num: p.ss_fit_percent_steps, d: 1 }, nmp ? flag(`${nmp} NMP`, "warn") : flag("MP", "ok"),
       { num: p.ms_with_dob_single, d: 2, cls: p.ms_with_dob_single > 3 ? "bad-num" : "" }, { num: p.ms_with_dob_scheduled, d: 2, cls: p.ms_with_dob_scheduled > 3 ? "bad-num" : "" }] };
   });
