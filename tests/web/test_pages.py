@@ -26,6 +26,15 @@ def wait_run_done(base_url: str, run_id: str, timeout_s: float = 30.0) -> dict:
     raise TimeoutError(run_id)
 
 
+def start_live_session(page, realtime_factor: float) -> None:
+    """Open the console, start a session at ``realtime_factor`` and wait for its first frames."""
+    page.goto("/#/bench")
+    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
+    page.fill("input[name='realtime_factor']", str(realtime_factor))
+    page.click("#live-start")
+    page.wait_for_function("window.stats.frames >= 3", timeout=TIMEOUT_MS)
+
+
 def bench_run(base_url: str, label: str, throttle_deg: float) -> str:
     doc = {"kind": "bench", "label": label, "duration_s": 2.0, "throttle": {"type": "constant", "value_deg": throttle_deg}}
     r = httpx.post(f"{base_url}/api/runs", json=doc)
@@ -97,11 +106,7 @@ def test_live_session_throttle_moves_speed(page_and_errors, screenshots):
 
 def test_overspeed_trip_must_be_acknowledged(page_and_errors, screenshots):
     page, _ = page_and_errors
-    page.goto("/#/bench")
-    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
-    page.fill("input[name='realtime_factor']", "4")
-    page.click("#live-start")
-    page.wait_for_function("window.stats.frames >= 3", timeout=TIMEOUT_MS)
+    start_live_session(page, realtime_factor=4)
     page.select_option("#mode-select", "off")
     page.fill("#throttle-input", "30")
     page.press("#throttle-input", "Enter")
@@ -237,11 +242,7 @@ def test_console_takes_over_a_session_it_did_not_start(page_and_errors, server, 
 
 def test_stale_invalid_setpoint_does_not_block_a_new_session(page_and_errors):
     page, _ = page_and_errors
-    page.goto("/#/bench")
-    page.wait_for_function("window.stats && window.stats.chartsReady", timeout=TIMEOUT_MS)
-    page.fill("input[name='realtime_factor']", "4")
-    page.click("#live-start")
-    page.wait_for_function("window.stats.frames >= 2", timeout=TIMEOUT_MS)
+    start_live_session(page, realtime_factor=4)
     page.fill("#setpoint-input", "-100")
     page.press("#setpoint-input", "Enter")  # refused next to the field, never sent
     page.select_option("#mode-select", "torque")
