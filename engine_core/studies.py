@@ -18,6 +18,7 @@ from engine_core.control.validation import validate_models
 from engine_core.errors import ConfigError
 from engine_core.identification.base import IdentifiedModel, model_from_dict
 from engine_core.identification.experiment import run_identification
+from engine_core.paper import PAPER_FIGURES
 from engine_core.units import unit_from_name
 
 Progress = Callable[[float, str], None] | None
@@ -28,21 +29,6 @@ class StudyCancelled(Exception):
     """Raised between stages when the caller asked to cancel."""
 StudyResult = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str], list[dict[str, Any]]]
 
-#: The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5-9).
-PAPER_FIGURES: dict[str, Any] = {
-    "identification": {"ss": {"fit_percent": 91.57}, "narx": {"fit_percent": 98.42}, "hw": {"fit_percent": 94.65}},
-    "validation": {
-        "full_range": {"ss": {"rmse_nm": 0.0144}, "narx": {"rmse_nm": 0.5695}, "hw": {"rmse_nm": 0.0389}},
-        "60_74_nm": {"ss": {"rmse_nm": 0.5241}, "hw": {"rmse_nm": 0.4313}},
-        "63_64_nm": {"ss": {"rmse_nm": 0.0126}, "hw": {"rmse_nm": 0.0405}},
-    },
-    "cruise": {
-        "ramp_up": {"gain_scheduled": {"max_deviation_rpm": 50.0, "rmse_rpm": 26.29},
-                    "gain_scheduled_dob": {"max_deviation_rpm": 28.0, "rmse_rpm": 9.36}},
-        "ramp_down": {"gain_scheduled": {"max_deviation_rpm": 62.0, "rmse_rpm": 27.72},
-                      "gain_scheduled_dob": {"max_deviation_rpm": 37.0, "rmse_rpm": 12.7}},
-    },
-}
 
 
 def _tick(progress: Progress, f: float, msg: str, should_cancel: CancelCheck = None) -> None:

@@ -141,3 +141,4 @@ class Meta(BaseModel):
     plotly_url: str
     run_statuses: list[str]
     limits: dict[str, float | int]
+    paper_figures: dict[str, Any]

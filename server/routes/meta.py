@@ -8,6 +8,7 @@ from fastapi import APIRouter, Depends
 
 import engine_core
 from engine_core.config import RUN_KINDS
+from engine_core.paper import PAPER_FIGURES
 from engine_core.plant.layout import CHANNELS
 from server import schemas as S
 from server.db import RUN_STATUSES
@@ -38,6 +39,7 @@ async def meta(service: Service) -> S.Meta:
         channels=[S.ChannelInfo(name=n, unit=u) for n, u in CHANNELS],
         plotly_url=plotly_url(),
         run_statuses=list(RUN_STATUSES),
+        paper_figures=PAPER_FIGURES,
         limits={
             "max_run_duration_s": s.max_run_duration_s,
             "max_workers": s.max_workers,

@@ -38,6 +38,8 @@ def test_health_and_meta(client: TestClient) -> None:
     assert meta["run_kinds"] == list(RUN_KINDS)
     assert meta["channels"] == [{"name": n, "unit": u} for n, u in CHANNELS]
     assert meta["limits"]["max_run_duration_s"] == 120.0
+    # the paper's published figures (engine_core.paper), e.g. Table 8: GS + DOB, ramp up, 28 rpm
+    assert meta["paper_figures"]["cruise"]["ramp_up"]["gain_scheduled_dob"]["max_deviation_rpm"] == 28.0
     r = client.get(meta["plotly_url"])
     assert r.status_code == 200 and "immutable" in r.headers["cache-control"]
     assert client.get("/favicon.ico").headers["content-type"] == "image/x-icon"

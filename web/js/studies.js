@@ -1,26 +1,15 @@
 // Result panels of the study run kinds (identification, validation, cruise, paper).
 // Used by the kind pages (after a run) and by the run view (#/runs/<id>), so history deep links
 // show the same panels.  Everything shown is read from the run's summary and stored channels;
-// the only hard-coded numbers are the paper's published ones (PAPER_FIGURES, cited in captions).
+// the paper's published numbers come from /api/meta (engine_core.paper) and are cited in captions.
 import { api } from "./api.js";
 import { el, fmt } from "./ui.js";
 import { plotFigure, loadPlotly } from "./charts.js";
 
 export const STUDY_KINDS = ["identification", "validation", "cruise", "paper"];
 
-/** The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5–9), as in engine_core.studies.PAPER_FIGURES. */
-export const PAPER_FIGURES = {
-  identification: { ss: { fit_percent: 91.57 }, narx: { fit_percent: 98.42 }, hw: { fit_percent: 94.65 } },
-  validation: {
-    full_range: { ss: { rmse_nm: 0.0144 }, narx: { rmse_nm: 0.5695 }, hw: { rmse_nm: 0.0389 } },
-    "60_74_nm": { ss: { rmse_nm: 0.5241 }, hw: { rmse_nm: 0.4313 } },
-    "63_64_nm": { ss: { rmse_nm: 0.0126 }, hw: { rmse_nm: 0.0405 } },
-  },
-  cruise: {
-    ramp_up: { gain_scheduled: { max_deviation_rpm: 50.0, rmse_rpm: 26.29 }, gain_scheduled_dob: { max_deviation_rpm: 28.0, rmse_rpm: 9.36 } },
-    ramp_down: { gain_scheduled: { max_deviation_rpm: 62.0, rmse_rpm: 27.72 }, gain_scheduled_dob: { max_deviation_rpm: 37.0, rmse_rpm: 12.7 } },
-  },
-};
+/** The paper's own figures (Özkan & Erbatur 2026: §4 fit %, Tables 5–9), served by the server (engine_core.paper). */
+const paperFigures = () => api.meta().then((m) => m.paper_figures);
 export const PAPER_CITE = "Özkan & Erbatur (2026)";
 export const PAPER_RAMPS = {
   ramp_up: { type: "ramp", start_nm: 10, end_nm: 70, start_s: 2, end_s: 12 },
@@ -318,8 +307,9 @@ async function renderValidation(root, run) {
   const identified = s.identification && Object.keys(s.identification).length > 0;
   const op = s.operating_throttle_deg ?? run.config?.throttle_deg;
   const storedBox = stored ? el("div", { id: "stored-models-note", class: "notice stored-note" }) : null;
+  const paper = await paperFigures();
   root.append(el("div", { class: "two-col" },
-    panel("Closed-loop RMSE: ours vs the paper (Tables 5–7)", rmseTable(s.rmse, PAPER_FIGURES.validation),
+    panel("Closed-loop RMSE: ours vs the paper (Tables 5–7)", rmseTable(s.rmse, paper.validation),
       caption(`Ours: torque RMSE of each model's closed loop (same PI) against the engine's, this run. Paper: ${PAPER_CITE}, Tables 5–7 (published values; "not reported" where the paper gives none). Flags: oscillating = sustained oscillation of the loop, diverged = the loop left the envelope.`)),
     panel("Loop and models", tiles([["Operating throttle", fmt(op, 1), "deg"], ["PI gain Kp", fmt(s.pi?.kp_deg_per_nm, 4), "deg/Nm"], ["PI gain Ki", fmt(s.pi?.ki_deg_per_nm_s, 3), "deg/(Nm·s)"], ["Pre-roll", fmt(s.pre_roll_s, 1), "s"]]),
       storedBox,
@@ -474,9 +464,9 @@ function metricsRows(metrics, paperRamp) {
 
 const METRIC_HEADERS = ["Controller", "Max deviation [rpm]", "RMSE [rpm]", "Recovery time [s]", "Peak throttle [deg]", "Saturation time [s]"];
 
-function paperReferenceTable() {
+function paperReferenceTable(paper) {
   const rows = [];
-  for (const [ramp, per] of Object.entries(PAPER_FIGURES.cruise)) for (const [c, e] of Object.entries(per)) {
+  for (const [ramp, per] of Object.entries(paper.cruise)) for (const [c, e] of Object.entries(per)) {
     rows.push([ramp === "ramp_up" ? "Ramp up 10 → 70 Nm" : "Ramp down 70 → 10 Nm", CONTROLLER_NAMES[c], { num: e.max_deviation_rpm, d: 0 }, { num: e.rmse_rpm, d: 2 }]);
   }
   return tbl(["Load", "Controller", "Max deviation [rpm]", "RMSE [rpm]"], rows, { id: "paper-cruise-table" });
@@ -504,13 +494,14 @@ async function renderCruise(root, run) {
   const s = run.summary || {};
   const cfg = run.config || {};
   const matched = Object.entries(PAPER_RAMPS).find(([, l]) => sameLoad(cfg.load, l));
-  const paperRamp = matched ? PAPER_FIGURES.cruise[matched[0]] : undefined;
+  const paper = await paperFigures();
+  const paperRamp = matched ? paper.cruise[matched[0]] : undefined;
   const controllers = Object.keys(s.metrics || {});
   root.append(el("div", { class: "two-col wide-left", id: "cruise-tables" },
     panel("Cruise metrics: ours", tbl(paperRamp ? [...METRIC_HEADERS, "Max deviation, paper [rpm]", "RMSE, paper [rpm]"] : METRIC_HEADERS, metricsRows(s.metrics, paperRamp), { id: "metrics-table", cls: "metrics" }),
       caption(`Max deviation and RMSE (Eq. 27) of the speed from ${fmt(s.speed_rpm, 0)} rpm over the run; recovery = last exit from the ±${fmt(Object.values(s.metrics || {})[0]?.band_rpm, 0)} rpm band after the load starts; saturation = time at 0 or the throttle limit.` +
         (matched ? ` The load is the paper's ${matched[0].replace("_", " ")}: the paper's values (${PAPER_CITE}, Tables 8–9) are shown beside ours.` : " This load differs from the paper's ramps, so the paper's numbers (right) are for reference only."))),
-    panel("The paper's Tables 8–9", paperReferenceTable(), caption(`${PAPER_CITE}, Tables 8–9: speed deviation under the 10 → 70 Nm and 70 → 10 Nm load ramps in 10 s at 2000 rpm (published values).`))));
+    panel("The paper's Tables 8–9", paperReferenceTable(paper), caption(`${PAPER_CITE}, Tables 8–9: speed deviation under the 10 → 70 Nm and 70 → 10 Nm load ramps in 10 s at 2000 rpm (published values).`))));
   if (s.design) root.append(designPanel(s.design, "cruise-"));
   const plots = panel("Speed, throttle and load per controller");
   root.append(plots);
@@ -523,7 +514,7 @@ async function renderCruise(root, run) {
 // ---- paper ------------------------------------------------------------------------------
 async function renderPaper(root, run) {
   const s = run.summary || {};
-  const p = s.paper || PAPER_FIGURES;
+  const p = s.paper || await paperFigures();
   const tm = s.timings_s || {};
   root.append(panel("Run", tiles([["Elapsed", fmt(s.elapsed_s, 2), "s"], ["Identification", fmt(tm.identification, 2), "s"], ["Validation", fmt(tm.validation, 2), "s"],
     ["Cruise design", fmt(tm.cruise_design, 2), "s"], ["Cruise runs", fmt(tm.cruise_runs, 2), "s"]])));
