@@ -45,7 +45,7 @@ def _default_icon() -> bytes:
     return struct.pack("<HHH", 0, 1, 1) + struct.pack("<BBBBHHII", w, h, 0, 0, 1, 32, len(image), 22) + image
 
 
-@router.get("/favicon.ico")
+@router.api_route("/favicon.ico", methods=["GET", "HEAD"])
 def favicon() -> Response:
     path = web_dir() / "favicon.ico"
     if path.is_file():
@@ -53,7 +53,7 @@ def favicon() -> Response:
     return Response(_default_icon(), media_type="image/x-icon", headers={"Cache-Control": "public, max-age=86400"})
 
 
-@router.get("/vendor/plotly-{version}.min.js")
+@router.api_route("/vendor/plotly-{version}.min.js", methods=["GET", "HEAD"])
 def plotly_bundle(version: str) -> FileResponse:
     current, path = plotly_js()
     if version != current or not path.is_file():

@@ -42,6 +42,8 @@ def test_health_and_meta(client: TestClient) -> None:
     assert meta["paper_figures"]["cruise"]["ramp_up"]["gain_scheduled_dob"]["max_deviation_rpm"] == 28.0
     r = client.get(meta["plotly_url"])
     assert r.status_code == 200 and "immutable" in r.headers["cache-control"]
+    head = client.head(meta["plotly_url"])  # proxies and link checkers ask with HEAD
+    assert head.status_code == 200 and head.headers["content-length"] == str(len(r.content)) and not head.content
     assert client.get("/favicon.ico").headers["content-type"] == "image/x-icon"
 
 
