@@ -18,7 +18,7 @@ from engine_core.errors import ConfigError
 from engine_core.plant import layout as L
 from engine_core.plant.bench import Bench
 from engine_core.plant.params import LimitParams, SensorParams
-from engine_core.simulation import events_from_flags, load_signal
+from engine_core.simulation import FlagEvents, load_signal
 
 LiveStatus = Literal["running", "succeeded", "tripped", "failed", "cancelled"]
 
@@ -44,7 +44,7 @@ class LiveSession:
     reason: str = ""
     events: list[dict[str, Any]] = field(default_factory=list)
     _blocks: list[np.ndarray] = field(default_factory=list)
-    _last_flags: int = 0
+    _flag_events: FlagEvents = field(default_factory=FlagEvents)
 
     @classmethod
     def start(cls, config: LiveConfig) -> LiveSession:
@@ -122,10 +122,7 @@ class LiveSession:
         rows = block.T
         self._blocks.append(rows)
         if len(rows):
-            t = rows[:, L.O_TIME]
-            new = events_from_flags(np.concatenate(([t[0] - 1.0], t)), np.concatenate(([self._last_flags], rows[:, L.O_FLAGS])))
-            self.events.extend(dict(e) for e in new if e["time_s"] >= rows[0, L.O_TIME])
-            self._last_flags = int(rows[-1, L.O_FLAGS])
+            self.events.extend(self._flag_events.feed(rows[:, L.O_TIME], rows[:, L.O_FLAGS]))
         if code == L.CODE_TRIPPED:
             self.status = "tripped"
             self.reason = f"overspeed trip at {rows[-1, L.O_TIME]:.3f} s: measured {rows[-1, L.O_SPEED_MEAS]:.0f} rpm"

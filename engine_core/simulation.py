@@ -136,16 +136,40 @@ def make_bench(config: BenchConfig) -> Bench:
     )
 
 
-def events_from_flags(time_s: np.ndarray, flags: np.ndarray) -> tuple[dict[str, object], ...]:
-    """Onsets of each limit flag as events ``{time_s, kind, message}``, in time order."""
-    f = flags.astype(np.int64)
-    events: list[dict[str, object]] = []
-    for bit, kind, message in _FLAG_EVENTS:
-        on = (f & bit) != 0
-        onsets = np.flatnonzero(on & ~np.concatenate(([False], on[:-1])))
-        events.extend({"time_s": float(time_s[k]), "kind": kind, "message": message} for k in onsets)
-    events.sort(key=lambda e: float(e["time_s"]))  # type: ignore[arg-type]
-    return tuple(events)
+class FlagEvents:
+    """Limit-flag onsets as events ``{time_s, kind, message}``, fed block by block.
+
+    A flag that comes back within ``min_off_s`` of last being on continues the same
+    episode and logs nothing new, so a current clamp chattering every few periods is one
+    event, not dozens.  The events do not depend on how the samples are split into blocks.
+
+    Parameters
+    ----------
+    min_off_s
+        Shortest off time [s] that ends an episode; must exceed the sample period.
+    """
+
+    def __init__(self, min_off_s: float = 0.5) -> None:
+        if not min_off_s > 0.0:
+            raise ValueError(f"min_off_s must be positive, got {min_off_s!r}")
+        self.min_off_s = min_off_s
+        self._last_on_s: dict[int, float] = {}
+
+    def feed(self, time_s: np.ndarray, flags: np.ndarray) -> list[dict[str, object]]:
+        """The episodes that start in this block, in time order."""
+        t = np.asarray(time_s, dtype=float)
+        f = np.asarray(flags).astype(np.int64)
+        events: list[dict[str, object]] = []
+        for bit, kind, message in _FLAG_EVENTS:
+            on = np.flatnonzero(f & bit)
+            if not len(on):
+                continue
+            previous_on_s = np.concatenate(([self._last_on_s.get(bit, -np.inf)], t[on[:-1]]))
+            starts = on[t[on] - previous_on_s > self.min_off_s]
+            events.extend({"time_s": float(t[k]), "kind": kind, "message": message} for k in starts)
+            self._last_on_s[bit] = float(t[on[-1]])
+        events.sort(key=lambda e: float(e["time_s"]))  # type: ignore[arg-type]
+        return events
 
 
 def result_from_block(block: np.ndarray, status: Status, reason: str, trip_time_s: float | None = None) -> SimulationResult:
@@ -171,7 +195,7 @@ def result_from_block(block: np.ndarray, status: Status, reason: str, trip_time_
         status=status,
         reason=reason,
         trip_time_s=trip_time_s,
-        events=events_from_flags(t, channels["flags"]) if len(t) else (),
+        events=tuple(FlagEvents().feed(t, channels["flags"])),
         summary=summary,
     )
 

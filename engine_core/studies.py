@@ -74,6 +74,10 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None, should_ca
             models = {str(d["method"]): model_from_dict(d["model"]) for d in cfg.models}
         except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
             raise ConfigError("models", f"not a stored model document ({type(exc).__name__}: {exc})") from exc
+        for k, d in enumerate(cfg.models):
+            speed = (d.get("operating_point") or {}).get("speed_rpm")
+            if speed is not None and abs(float(speed) - cfg.speed_rpm) > 1e-6:
+                raise ConfigError(f"model_ids.{k}", f"the model was identified at {float(speed):g} rpm; this validation runs at {cfg.speed_rpm:g} rpm")
         for name, m in models.items():
             if not 1e-4 <= float(m.dt_s) <= 0.5:
                 raise ConfigError("models", f"the {name} model's dt_s = {m.dt_s!r} s is outside 1e-4 to 0.5 s")

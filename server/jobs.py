@@ -185,7 +185,7 @@ class JobRunner:
             if entry is None:
                 return  # already finished (e.g. a result after the future failed)
             self._free_slots.append(entry[0])
-        self._progress.pop(run_id, None)
+        last_progress = self._progress.pop(run_id, None)
         t_started = self._started.pop(run_id, None)
 
         def _store(session: Any) -> None:
@@ -202,7 +202,8 @@ class JobRunner:
             row.signals_file = result.signals_file
             row.n_samples = result.n_samples
             row.sim_duration_s = result.sim_duration_s
-            row.progress = 1.0 if result.status == "succeeded" else row.progress
+            # a cancelled, tripped or failed run keeps how far it got
+            row.progress = 1.0 if result.status == "succeeded" else (last_progress[0] if last_progress else row.progress)
             session.add(row)
             for k, model in enumerate(result.models):
                 session.add(ModelRow(id=f"{run_id}-{k}", run_id=run_id, name=str(model.get("name", "")), data=model))

@@ -22,7 +22,7 @@ import numpy as np
 from engine_core.config import AnyRunConfig, parse_run_config
 from engine_core.errors import ConfigError
 from engine_core.runs import execute
-from engine_core.simulation import events_from_flags
+from engine_core.simulation import FlagEvents
 from server.decimate import rate_decimate
 from server.hub import jsonable
 from server.storage import write_signals
@@ -102,7 +102,8 @@ def _run(spec: JobSpec) -> JobResult:
     _queue.put(("started", spec.run_id, time.time()))
     why: dict[str, str] = {}
     pending: list[dict[str, np.ndarray]] = []
-    state = {"last_ship": t_start, "last_progress": 0.0, "flags": 0.0}
+    state = {"last_ship": t_start, "last_progress": 0.0}
+    flag_events = FlagEvents()
 
     def should_cancel() -> bool:
         if _cancel[spec.slot]:
@@ -130,11 +131,8 @@ def _run(spec: JobSpec) -> JobResult:
         if t is None or not len(t):
             return
         if "flags" in channels:
-            flags = channels["flags"]
-            new = events_from_flags(np.concatenate(([t[0] - 1.0], t)), np.concatenate(([state["flags"]], flags)))
-            for e in new:
-                _queue.put(("event", spec.run_id, jsonable(dict(e))))
-            state["flags"] = float(flags[-1])
+            for e in flag_events.feed(t, channels["flags"]):
+                _queue.put(("event", spec.run_id, jsonable(e)))
         pending.append(rate_decimate(channels, spec.stream_rate_hz))
         ship()
         if spec.max_realtime_factor > 0:

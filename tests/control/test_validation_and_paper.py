@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine_core.config import ValidationConfig, parse_run_config
+from engine_core.config import IdentificationConfig, ValidationConfig, parse_run_config
 from engine_core.control.validation import SEQUENCES, TorquePI, model_loop, oscillates
 from engine_core.runs import execute
 
@@ -126,3 +126,13 @@ def test_validation_cancel_and_bad_embedded_models() -> None:
     assert out.status == "cancelled"
     bad = execute(ValidationConfig(sequences=["63_64_nm"], models=[{"method": "ss", "model": []}]))
     assert bad.status == "failed" and bad.reason.startswith("models:")
+
+
+def test_validation_refuses_stored_models_of_another_speed() -> None:
+    from engine_core.identification.experiment import run_identification
+
+    res = run_identification(IdentificationConfig(speed_rpm=2500.0, methods=["ss"], validation=["steps"], excitation={"duration_s": 6.0}))
+    doc = res["models"][0]
+    assert doc["operating_point"] == {"throttle_deg": 5.0, "speed_rpm": 2500.0}
+    out = execute(ValidationConfig(sequences=["63_64_nm"], model_ids=["m1"], models=[doc]))  # speed_rpm defaults to 2000
+    assert out.status == "failed" and out.reason.startswith("model_ids.0:") and "2500 rpm" in out.reason, out.reason

@@ -63,6 +63,7 @@ def test_cancel_long_run(live_server: str) -> None:
         run = wait_terminal(http, rid, timeout_s=10)
         assert run["status"] == "cancelled" and run["reason"].startswith("cancelled by request")
         assert 0 < run["n_samples"] < 600_000
+        assert 0.0 < run["progress"] < 1.0  # how far it got, not reset to 0
 
 
 def test_live_session_commands_and_trip(live_server: str) -> None:

@@ -264,3 +264,23 @@ def test_phone_width_pages_do_not_scroll_sideways(phone_page, screenshots):
         assert width <= 390, (route, width)
         expect(page.locator("nav a.active")).to_be_attached()
         shot(page, screenshots, f"phone-{route}")
+
+
+def test_run_view_actions_for_live_and_finished_runs(page_and_errors, server):
+    page, _ = page_and_errors
+    rid = httpx.post(f"{server}/api/runs", json={"kind": "live", "realtime_factor": 2.0, "label": "run-view live"}).json()["id"]
+    page.goto(f"/#/runs/{rid}")
+    page.wait_for_function("window.runView && window.runView.status === 'running'", timeout=TIMEOUT_MS)
+    # a live session is stopped, not cancelled, and is not rerun (that would start a session nobody controls)
+    for hidden in ("#run-cancel", "#run-rerun", "#run-delete"):
+        expect(page.locator(hidden)).to_be_hidden()
+    expect(page.locator("#run-console")).to_have_attribute("href", "#/bench")
+    page.click("#run-stop")
+    run = wait_run_done(server, rid)
+    assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator"), run["reason"]
+    expect(page.locator("#run-stop")).to_be_hidden(timeout=TIMEOUT_MS)
+    # a finished run can be deleted, after a confirmation
+    page.once("dialog", lambda d: d.accept())
+    page.click("#run-delete")
+    page.wait_for_url("**/#/history", timeout=TIMEOUT_MS)
+    assert httpx.get(f"{server}/api/runs/{rid}").status_code == 404

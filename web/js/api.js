@@ -57,6 +57,7 @@ export const api = {
   listRuns: (query) => request("GET", "/api/runs", { query }),
   getRun: (id) => request("GET", `/api/runs/${encodeURIComponent(id)}`),
   updateRun: (id, patch) => request("PATCH", `/api/runs/${encodeURIComponent(id)}`, { body: patch }),
+  deleteRun: (id) => request("DELETE", `/api/runs/${encodeURIComponent(id)}`),
   cancelRun: (id) => request("POST", `/api/runs/${encodeURIComponent(id)}/cancel`),
   rerun: (id) => request("POST", `/api/runs/${encodeURIComponent(id)}/rerun`),
   signals: (id, { channels, t0, t1, maxPoints } = {}) =>

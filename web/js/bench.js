@@ -416,10 +416,12 @@ function renderLive(root) {
     const rows = list.items.map((r) => {
       const take = el("button", { class: "btn small", text: "Take control", title: "Attach this console (needs the control lease to be free)" });
       const end = el("button", { class: "btn small", text: "Stop", title: "End the session normally (allowed while nobody holds the lease)" });
-      const msg = el("span", { class: "form-error" });
+      const msg = el("div", { class: "form-error" });
       take.addEventListener("click", async () => {
         msg.textContent = "";
-        try { const run = await api.getRun(r.id); await backfill(undefined, r.id); await attach(run, null); }
+        let lease;
+        try { lease = await api.lease(r.id, null); } catch (e) { msg.textContent = humanize(e); return; } // someone else controls it
+        try { const run = await api.getRun(r.id); await backfill(undefined, r.id); await attach(run, lease.token); }
         catch (e) { st.running = false; refreshButtons(); msg.textContent = humanize(e); }
       });
       end.addEventListener("click", async () => {
@@ -427,7 +429,7 @@ function renderLive(root) {
         try { await api.stop(r.id, null); li.remove(); } catch (e) { msg.textContent = humanize(e); }
       });
       const li = el("li", {}, el("a", { href: `#/runs/${r.id}`, text: r.label || r.id.slice(0, 8) }),
-        el("span", { class: "muted", text: ` started ${new Date(r.created_at).toLocaleTimeString()} ` }), take, " ", end, " ", msg);
+        el("span", { class: "muted", text: ` started ${new Date(r.created_at).toLocaleTimeString()} ` }), take, " ", end, msg);
       return li;
     });
     sessionInfo.replaceChildren(el("div", { text: `${list.items.length} live session(s) running without this console:` }),

@@ -125,7 +125,30 @@ export class StripChart {
     if (this.paused) return 0;
     const idx = this.channels.map((_, i) => i);
     window.Plotly.extendTraces(this.container, { x: idx.map(() => t), y: ys }, idx, this.maxPoints);
+    this._fitFlat();
     return t.length;
+  }
+
+  /** A nearly flat window gets a y span of at least 0.2 % of its level, so the axis does not
+   *  tick in the signal's last digits (a steady -147.27 A read as "...83560546 A"). */
+  _fitFlat() {
+    let lo = Infinity, hi = -Infinity;
+    for (const y of this.y) {
+      for (let k = Math.max(0, y.length - this.maxPoints); k < y.length; k++) {
+        const v = y[k];
+        if (v !== null && Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
+      }
+    }
+    if (!(hi >= lo)) return;
+    const mid = (lo + hi) / 2, minSpan = Math.max(2e-3 * Math.abs(mid), 1e-3);
+    const want = hi - lo < minSpan ? [mid - minSpan / 2, mid + minSpan / 2] : null;
+    const have = this._flatRange;
+    if (!want && !have) return;
+    if (want && have && Math.abs(want[0] - have[0]) < 0.25 * minSpan) return;
+    this._flatRange = want;
+    this._programmatic = true;
+    window.Plotly.relayout(this.container, want ? { "yaxis.range": want } : { "yaxis.autorange": true })
+      .finally(() => { this._programmatic = false; });
   }
 
   setPaused(p) {
@@ -137,6 +160,7 @@ export class StripChart {
   live() {
     if (!this.ready) return;
     this.rev += 1;
+    this._flatRange = null;
     const n = this.maxPoints;
     const t = this.t.slice(-n);
     this._programmatic = true;

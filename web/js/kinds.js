@@ -108,7 +108,7 @@ const PAGES = {
       { path: "methods", label: "Model types", type: "checks", wide: true, value: ["ss", "narx", "hw"], options: [["ss", "State space"], ["narx", "NARX"], ["hw", "Hammerstein–Wiener"]], check: CHECK_AT_LEAST_ONE("model"), show: identifyNew },
       { path: "model_ids", label: "Stored models (up to 3, one per model type, one operating point)", type: "picker", wide: true, show: (v) => !identifyNew(v),
         columns: ["Model", "Type", "Operating point", "Run", "Created"], empty: "No stored models yet: run an identification first.",
-        check: checkStoredModels },
+        check: (ids) => checkStoredModels(ids, f) },
       { path: "sequences", label: "Reference sequences", type: "checks", value: ["full_range", "60_74_nm", "63_64_nm"], wide: true,
         options: [["full_range", "Full range"], ["60_74_nm", "60 → 74 Nm"], ["63_64_nm", "63 → 64 Nm"]],
         check: (v) => (v.length || f().val("user_steps").length ? "" : "choose a sequence or add user steps") },
@@ -205,10 +205,13 @@ export function parseModelName(name) {
   return { method: m[1].toLowerCase(), throttle_deg: Number(m[2]), speed_rpm: m[3] ? Number(m[3]) : null };
 }
 
-function checkStoredModels(ids) {
+function checkStoredModels(ids, f) {
   if (!ids.length) return "choose at least one stored model";
   if (ids.length > 3) return `choose at most 3 models (${ids.length} chosen)`;
   const picked = ids.map((id) => storedModels.get(id)).filter(Boolean);
+  const speed = f().num("speed_rpm");
+  const otherSpeed = picked.find((m) => m.speed_rpm !== null && Number.isFinite(speed) && m.speed_rpm !== speed);
+  if (otherSpeed) return `${otherSpeed.name} was identified at ${otherSpeed.speed_rpm} rpm; the validation runs at ${speed} rpm`;
   const wrongKind = picked.filter((m) => m.method && !VALIDATABLE.includes(m.method));
   if (wrongKind.length) return `${wrongKind.map((m) => m.name).join(", ")}: only SS, NARX and HW models can be validated`;
   const byMethod = {};
@@ -324,7 +327,9 @@ export async function renderKind(root, page, query = new URLSearchParams()) {
     const v = form.values();
     await loadPlotly();
     if (p.preview === "load") {
-      const fine = form.visible().every((w) => !w._spec.check || !w._spec.check(v[w._spec.path]));
+      // only the load's own fields (and the duration) decide whether the preview can be drawn
+      const fine = form.visible().filter((w) => w._spec.path.startsWith("load.") || w._spec.path === "duration_s")
+        .every((w) => !w._spec.check || !w._spec.check(v[w._spec.path]));
       let t = [], y = [];
       const dur = Number.isFinite(v.duration_s) && v.duration_s > 0 ? Math.min(v.duration_s, 600) : 30;
       try {

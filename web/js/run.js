@@ -1,4 +1,5 @@
-// Run view: status, progress + cancel while running (stream), summary, events, plots, annotation, export, rerun.
+// Run view: status, progress + cancel while running (stream), summary, events, plots, annotation, export, rerun, delete.
+// A running live session gets Stop / Emergency stop / Open in console instead of Cancel and Rerun.
 import { api, openStream } from "./api.js";
 import { el, fmt, fmtDate, statusBadge, progressBar, table, humanize, toast } from "./ui.js";
 import { plotChannels, loadPlotly, niceName, units, StripChart } from "./charts.js";
@@ -35,6 +36,11 @@ export async function renderRun(root, id) {
   prog.node.id = "run-progress";
   const cancelBtn = el("button", { class: "btn danger", id: "run-cancel", text: "Cancel run" });
   const rerunBtn = el("button", { class: "btn", id: "run-rerun", text: "Rerun" });
+  const deleteBtn = el("button", { class: "btn", id: "run-delete", text: "Delete", title: "Delete this run, its signals and its models" });
+  const stopBtn = el("button", { class: "btn", id: "run-stop", text: "Stop session", title: "End the session normally (not while another client holds its control lease)" });
+  const estopBtn = el("button", { class: "btn danger", id: "run-estop", text: "Emergency stop", title: "Throttle closed, fuel cut, session ended" });
+  const consoleLink = el("a", { class: "btn", id: "run-console", href: "#/bench", text: "Open in console", title: "The Bench console lists running sessions to take control of" });
+  const isLive = run.kind === "live";
   const csv = el("a", { class: "btn", id: "export-csv", href: api.exportUrl(id, "csv"), download: "", text: "Export CSV" });
   const pq = el("a", { class: "btn", id: "export-parquet", href: api.exportUrl(id, "parquet"), download: "", text: "Export Parquet" });
   const reason = el("div", { class: "reason", id: "run-reason" });
@@ -42,7 +48,7 @@ export async function renderRun(root, id) {
   head.append(
     el("div", {}, el("div", { class: "crumbs" }, el("a", { href: "#/history", text: "History" }), " / run"),
       el("h1", {}, el("span", { id: "run-title", text: run.label || `${run.kind} run` }), " ", el("code", { class: "run-id", text: id.slice(0, 8) }), " ", statusEl)),
-    el("div", { class: "btn-row" }, cancelBtn, rerunBtn, csv, pq));
+    el("div", { class: "btn-row" }, cancelBtn, stopBtn, estopBtn, consoleLink, rerunBtn, csv, pq, deleteBtn));
 
   const summaryBox = el("div", { id: "run-summary" });
   const eventsBox = el("div", { id: "run-events" });
@@ -75,6 +81,17 @@ export async function renderRun(root, id) {
     cancelBtn.disabled = true;
     try { await api.cancelRun(id); toast("Cancelling…"); } catch (e) { msg.textContent = humanize(e); cancelBtn.disabled = false; }
   });
+  stopBtn.addEventListener("click", async () => {
+    msg.textContent = "";
+    try { await api.stop(id, null); toast("Stopping…"); } catch (e) { msg.textContent = humanize(e); }
+  });
+  estopBtn.addEventListener("click", async () => {
+    try { await api.estop(id, null); toast("Emergency stop sent", "bad"); } catch (e) { msg.textContent = humanize(e); }
+  });
+  deleteBtn.addEventListener("click", async () => {
+    if (!window.confirm(`Delete run ${id.slice(0, 8)} (${run.label || run.kind}) with its signals and models? This cannot be undone.`)) return;
+    try { await api.deleteRun(id); toast("Run deleted", "ok"); location.hash = "#/history"; } catch (e) { msg.textContent = humanize(e); }
+  });
   rerunBtn.addEventListener("click", async () => {
     try { const c = await api.rerun(id); location.hash = `#/runs/${c.id}`; } catch (e) { msg.textContent = humanize(e); }
   });
@@ -84,8 +101,11 @@ export async function renderRun(root, id) {
     stats.status = r.status;
     statusEl.replaceChildren(statusBadge(r.status));
     const active = ACTIVE.includes(r.status);
-    cancelBtn.hidden = !active;
+    cancelBtn.hidden = !active || isLive;
     cancelBtn.disabled = false;
+    stopBtn.hidden = estopBtn.hidden = consoleLink.hidden = !(active && isLive);
+    rerunBtn.hidden = isLive; // a rerun would start a session nobody controls
+    deleteBtn.hidden = active;
     csv.hidden = pq.hidden = active || !r.n_samples;
     prog.set(active ? r.progress : r.status === "succeeded" ? 1 : r.progress,
       active ? `${(100 * (r.progress || 0)).toFixed(0)} % ${r.progress_message || ""}` : `${r.status} · ${fmt(r.sim_duration_s, 2)} s simulated`);

@@ -246,7 +246,7 @@ async function renderIdentification(root, run) {
   const corrA = chart("plot-resid-auto"), corrX = chart("plot-resid-cross");
   root.append(
     panel("Closed-loop experiment (estimation record)", el("div", { class: "plot-grid" }, boxes.thr, boxes.err, boxes.recon, boxes.est)),
-    heldBoxes.length ? panel("Held-out validation records", el("div", { class: "plot-grid" }, heldBoxes.map(([, b]) => b))) : null,
+    ...(heldBoxes.length ? [panel("Held-out validation records", el("div", { class: "plot-grid" }, heldBoxes.map(([, b]) => b)))] : []),
     panel("Residual analysis", el("div", { class: "plot-grid" }, corrA, corrX),
       caption("Residuals of the estimation record; correlations inside the dashed ±band (99 %) are consistent with white residuals independent of the input.")));
   await loadPlotly();
