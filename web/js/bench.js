@@ -205,6 +205,9 @@ function renderLive(root) {
     }
     else if (kind === "emergency_stop") toast("Emergency stop executed", "bad");
     else if (kind === "unattended_stop") toast("Session stopped: nobody held the control lease", "bad");
+    else if (kind === "current_clamp" || kind === "voltage_clamp") {
+      toast(`Dyno at its ${kind === "current_clamp" ? "current" : "voltage"} limit at ${fmt(ev.time_s, 2)} s: it cannot hold the ${st.mode === "torque" ? "load" : "speed setpoint"}`, "bad");
+    }
   }
   async function onEnd(end) {
     stats.status = end.status;

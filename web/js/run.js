@@ -113,8 +113,9 @@ export async function renderRun(root, id) {
     reason.className = `reason ${r.status === "failed" || r.status === "tripped" ? "bad" : ""}`;
     document.getElementById("run-meta").replaceChildren(...[
       ["Kind", r.kind], ["Created", fmtDate(r.created_at)], ["Started", fmtDate(r.started_at)], ["Finished", fmtDate(r.finished_at)],
-      ["Wall time", r.wall_duration_s == null ? "—" : `${fmt(r.wall_duration_s, 2)} s`], ["Simulated", `${fmt(r.sim_duration_s, 2)} s`],
-      ["Samples", r.n_samples], ["Seed", r.seed], ["Code", r.code_version], ["Rerun of", r.rerun_of ? el("a", { href: `#/runs/${r.rerun_of}`, text: r.rerun_of.slice(0, 8) }) : "—"],
+      ["Wall time", r.wall_duration_s == null ? "—" : `${fmt(r.wall_duration_s, 2)} s`],
+      // while a run is active its stored totals are not written yet; the progress bar shows how far it is
+      ["Simulated", active ? "in progress" : `${fmt(r.sim_duration_s, 2)} s`], ["Samples", active ? "in progress" : r.n_samples], ["Seed", r.seed], ["Code", r.code_version], ["Rerun of", r.rerun_of ? el("a", { href: `#/runs/${r.rerun_of}`, text: r.rerun_of.slice(0, 8) }) : "—"],
     ].flatMap(([k, v]) => [el("span", { class: "k", text: k }), el("span", { class: "v" }, v)]));
     const sum = Object.entries(r.summary || {});
     const study = STUDY_KINDS.includes(r.kind);

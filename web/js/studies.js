@@ -493,7 +493,8 @@ async function cruisePlots(container, run, controllers, prefix, refRpm, band, id
 async function renderCruise(root, run) {
   const s = run.summary || {};
   const cfg = run.config || {};
-  const matched = Object.entries(PAPER_RAMPS).find(([, l]) => sameLoad(cfg.load, l));
+  // like for like only: the paper's ramp, and a run long enough to see the recovery after it (5 s)
+  const matched = Object.entries(PAPER_RAMPS).find(([, l]) => sameLoad(cfg.load, l) && (cfg.duration_s ?? 30) >= l.end_s + 5);
   const paper = await paperFigures();
   const paperRamp = matched ? paper.cruise[matched[0]] : undefined;
   const controllers = Object.keys(s.metrics || {});
