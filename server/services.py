@@ -182,9 +182,9 @@ class RunService:
         self.hub.publish_end(run_id, "failed")
 
     def rerun(self, run_id: str) -> S.RunCreated:
-        """A new run with the same config (and therefore seed)."""
+        """A new run with the same config (and therefore seed), under the run's current label."""
         row = self._row(run_id)
-        return self.create(row.config, rerun_of=run_id)
+        return self.create({**row.config, "label": row.label}, rerun_of=run_id)
 
     # --- read ---------------------------------------------------------------------------
     def _row(self, run_id: str) -> RunRow:

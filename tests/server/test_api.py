@@ -128,11 +128,13 @@ def test_rerun_reproduces_signals(client: TestClient) -> None:
            "throttle": {"type": "prbs", "offset_deg": 8.0, "amplitude_deg": 2.0, "seed": 3}}
     first = client.post("/api/runs", json=doc).json()["id"]
     wait_terminal(client, first)
+    client.patch(f"/api/runs/{first}", json={"label": "prbs 8 deg, renamed"})
     r = client.post(f"/api/runs/{first}/rerun")
     assert r.status_code == 201
     second = r.json()["id"]
     rerun = wait_terminal(client, second)
     assert rerun["rerun_of"] == first and rerun["status"] == "succeeded"
+    assert rerun["label"] == "prbs 8 deg, renamed"  # the run's current label, not the one it was created with
     a = client.get(f"/api/runs/{first}/signals", params={"max_points": 1_000_000}).json()
     b = client.get(f"/api/runs/{second}/signals", params={"max_points": 1_000_000}).json()
     assert a["channels"] == b["channels"] and a["t"] == b["t"]

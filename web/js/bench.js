@@ -99,7 +99,7 @@ function renderLive(root) {
     ["chart-throttle", "Throttle", "throttle [deg]", [["throttle_command_deg", "deg", "dot"], ["throttle_deg", "deg"]]],
     ["chart-current", "Dyno armature current", "current [A]", [["dyno_current_a", "A"]]],
     ["chart-map", "Manifold pressure", "pressure [kPa]", [["manifold_pressure_kpa", "kPa"]]],
-    ["chart-error", "Speed control error", "error [rpm]", [["speed_error_rpm", "rpm"]]],
+    ["chart-error", "Speed control error (speed mode only)", "error [rpm]", [["speed_error_rpm", "rpm"]]],
   ];
   const charts = [];
   const onPause = () => {
@@ -178,7 +178,10 @@ function renderLive(root) {
     if (!n) return;
     stats.points += n;
     st.lastT = f.t[n - 1];
-    for (const c of charts) c.push(f.t, f.channels);
+    // the speed control error means nothing outside speed mode (the setpoint is stale there)
+    const modes = f.channels.dyno_mode, err = f.channels.speed_error_rpm;
+    const cols = modes && err ? { ...f.channels, speed_error_rpm: err.map((v, k) => (modes[k] === 1 ? v : null)) } : f.channels;
+    for (const c of charts) c.push(f.t, cols);
     const ch = f.channels;
     const last = (k) => (ch[k] && ch[k].length ? ch[k][ch[k].length - 1] : null);
     for (const [k, t] of Object.entries(tiles)) { const v = last(k); if (v !== null) t.v.textContent = fmt(v, t.d); }
