@@ -129,7 +129,7 @@ export class StripChart {
     return t.length;
   }
 
-  /** A nearly flat window gets a y span of at least 0.2 % of its level, so the axis does not
+  /** A nearly flat window gets a y span of at least 0.2 % of its level (and 0.1), so the axis does not
    *  tick in the signal's last digits (a steady -147.27 A read as "...83560546 A"). */
   _fitFlat() {
     let lo = Infinity, hi = -Infinity;
@@ -140,7 +140,7 @@ export class StripChart {
       }
     }
     if (!(hi >= lo)) return;
-    const mid = (lo + hi) / 2, minSpan = Math.max(2e-3 * Math.abs(mid), 1e-3);
+    const mid = (lo + hi) / 2, minSpan = Math.max(2e-3 * Math.abs(mid), 0.1); // 0.1 rpm, Nm, deg, A or kPa at least
     const want = hi - lo < minSpan ? [mid - minSpan / 2, mid + minSpan / 2] : null;
     const have = this._flatRange;
     if (!want && !have) return;
