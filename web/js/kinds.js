@@ -140,7 +140,7 @@ const PAGES = {
         show: (v) => !identifyNew(v), columns: ["Model", "Type", "Operating point", "Run", "Created"],
         empty: "No stored models yet: run an identification (SS and TF) or a cruise run first.", check: (ids) => checkCruiseModels(ids, f) },
       { path: "duration_s", label: "Duration", unit: "s", type: "number", min: 0, minExclusive: true, max: 600, value: 30, step: 1 },
-      { path: "load.type", label: "Load profile", type: "select", value: "paper_up",
+      { path: "load.type", label: "Load profile", type: "select", value: "paper_up", wide: true,
         options: [["paper_up", "Paper ramp up (10 → 70 Nm)"], ["paper_down", "Paper ramp down (70 → 10 Nm)"], ["ramp", "Ramp (custom)"], ["steps", "Steps"], ["sine", "Sine"], ["table", "Table (time, torque)"]] },
       { path: "load.start_nm", label: "Ramp start load", unit: "Nm", type: "number", min: -300, max: 300, value: 10, show: loadIs("ramp") },
       { path: "load.end_nm", label: "Ramp end load", unit: "Nm", type: "number", min: -300, max: 300, value: 70, show: loadIs("ramp") },
@@ -159,7 +159,7 @@ const PAGES = {
         options: Object.entries(CONTROLLER_NAMES), check: CHECK_AT_LEAST_ONE("controller") },
       { path: "dob.q_cutoff_hz", label: "DOB Q-filter cutoff", unit: "Hz", type: "number", min: 0, minExclusive: true, max: 100, value: 5, step: 0.5 },
       { path: "dob.q_order", label: "DOB Q-filter order", type: "int", min: 1, max: 8, value: "", optional: true, placeholder: "automatic", help: "blank = the model's relative degree" },
-      { path: "dob.model", label: "DOB model", type: "select", value: "scheduled", options: [["scheduled", "Scheduled (one per point)"], ["single", "Single (5 deg, paper)"]] },
+      { path: "dob.model", label: "DOB model", type: "select", value: "scheduled", wide: true, options: [["scheduled", "Scheduled (one per point)"], ["single", "Single (5 deg, paper)"]] },
       { path: "ms_max", label: "Sensitivity bound Ms,max", type: "number", min: 1.05, max: 4, value: 1.5, step: 0.05 },
       { path: "schedule_throttle_deg", label: "Scheduling points", unit: "deg", type: "text", value: "3, 5, 10", help: "1–6 increasing throttles, 1–30 deg",
         check: (t) => {
