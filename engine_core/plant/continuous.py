@@ -63,7 +63,8 @@ def speed_mode_system(bench: Bench) -> tuple[ct.NonlinearIOSystem, np.ndarray]:
                 break
             w_exh = new
         delay_s = min(c[L.C_IND_DEG] / (6.0 * max(rpm, 1.0)), c[L.C_MAX_DELAY_S])
-        return w_th, w_cyl, w_exh, w_cyl / (c[L.C_AFS_LAMBDA] * w), delay_s
+        fuel_per_rad = w_cyl / (c[L.C_AFS_LAMBDA] * w) if w > 1.0 else 0.0  # as the kernel: no fuel at standstill
+        return w_th, w_cyl, w_exh, fuel_per_rad, delay_s
 
     def exhaust_pressure(w_exh: float, p_ic: float) -> float:
         return float(c[L.C_P_AMB] + c[L.C_PEM_OFFSET] + c[L.C_PEM_PER_FLOW] * w_exh
