@@ -21,7 +21,7 @@ import threading
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -99,6 +99,13 @@ class ListQuery:
     limit: int = 50
     offset: int = 0
     sort: str = "-created_at"
+
+    def __post_init__(self) -> None:
+        # a time without a zone (``2026-12-13T20:31`` or a bare date) is taken as UTC, the zone runs are stored in
+        for name in ("created_after", "created_before"):
+            value = getattr(self, name)
+            if value is not None and value.tzinfo is None:
+                object.__setattr__(self, name, value.replace(tzinfo=UTC))
 
 
 def _summary(fields: dict[str, Any], progress: tuple[float, str] | None = None) -> S.RunSummary:

@@ -90,6 +90,11 @@ def test_list_filters_sort_pagination_and_annotation(client: TestClient) -> None
     assert client.get("/api/runs", params={"status": "succeeded", "kind": "bench"}).json()["total"] == 3
     assert client.get("/api/runs", params={"kind": "live"}).json()["total"] == 0
     assert client.get("/api/runs", params={"created_after": "2999-01-01T00:00:00Z"}).json()["total"] == 0
+    # times without a zone, and bare dates, are UTC (they gave a 500)
+    for naive in ("2999-01-01T00:00:00", "2999-01-01"):
+        r = client.get("/api/runs", params={"created_after": naive})
+        assert r.status_code == 200 and r.json()["total"] == 0, r.text
+    assert client.get("/api/runs", params={"created_before": "2999-01-01"}).json()["total"] > 0
 
 
 def test_signals_decimation_keeps_peaks_and_exports(client: TestClient) -> None:
