@@ -18,6 +18,7 @@ from typing import Any
 import pydantic
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi_offline import FastAPIOffline
 from starlette.concurrency import run_in_threadpool
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -30,10 +31,33 @@ from server.jobs import JobRunner
 from server.live import LiveManager
 from server.origin import OriginGuard
 from server.routes import live, meta, models, runs, static, stream
+from server.schemas import ErrorResponse
 from server.services import RunService
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
+
+#: The OpenAPI description: what /docs cannot list by itself (the WebSocket stream, the error body).
+API_DESCRIPTION = """Virtual engine / dynamometer test bench: runs, live sessions, signals, models.
+
+**Errors.** Every error has the body `{"error": {"status", "code", "message", "field"}}`; `field`
+is the dotted path of the offending input and `message` gives its allowed range.
+
+**Streaming.** `WS /api/runs/{run_id}/stream?channels=a,b` (optional channel list; default all)
+sends JSON text messages:
+
+* `{"type": "hello", "run_id", "status", "units": {channel: unit}}` first;
+* `{"type": "frame", "seq", "t": [s], "channels": {name: [values]}, "progress": 0-1, "status", "dropped"}`
+  at up to `stream_max_frame_rate_hz`, decimated to `stream_sample_rate_hz` (see `GET /api/meta`);
+  `dropped` counts frames a slow client missed;
+* `{"type": "event", "time_s", "kind", "message"}`: limit episodes (`overspeed_warning`, `trip`,
+  `current_clamp`, `voltage_clamp`, `fuel_cut`), operator `command`s, `emergency_stop`, `unattended_stop`;
+* `{"type": "end", "status"}` last; a finished run sends `hello` and `end` at once;
+* `{"type": "error", "error": {...}}` and close code 4000 + status for a bad request.
+
+**Codes in channels.** `dyno_mode`: 0 off, 1 speed control, 2 torque control. `flags`: bit mask,
+1 overspeed warning, 2 voltage clamp, 4 current clamp, 8 fuel cut, 16 trip.
+"""
 
 #: GIL switch interval of the server process [s] (CPython's default is 5 ms).
 GIL_SWITCH_INTERVAL_S = 0.001
@@ -100,8 +124,42 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     for name, sub in config_schema.pop("$defs", {}).items():
         components.setdefault(name, sub)
     components["RunConfig"] = config_schema
+    _document_errors(schema)
     app.openapi_schema = schema
     return schema
+
+
+_ERROR_STATUS = {
+    "403": "Refused: a state change or WebSocket from a foreign browser Origin",
+    "404": "Not found: no run or model with that id",
+    "409": "Conflict: the run is not in a state that allows this (finished, not live, lease held by another client)",
+    "413": "The request body is larger than max_body_bytes",
+    "422": "Invalid input: the message names the field and its allowed range",
+    "503": "The job queue is full; retry later",
+}
+
+
+def _document_errors(schema: dict[str, Any]) -> None:
+    """Give every error response the real body (:class:`~server.schemas.ErrorResponse`), not
+    FastAPI's default ``{"detail": [...]}``, and list the guard's 403 and the body limit's 413."""
+    components = schema["components"]["schemas"]
+    for name in ("HTTPValidationError", "ValidationError"):
+        components.pop(name, None)
+    error_schema = pydantic.TypeAdapter(ErrorResponse).json_schema(ref_template="#/components/schemas/{model}")
+    for name, sub in error_schema.pop("$defs", {}).items():
+        components[name] = sub
+    components["ErrorResponse"] = error_schema
+    body = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}
+    for ops in schema.get("paths", {}).values():
+        for method, op in ops.items():
+            responses = op.setdefault("responses", {})
+            if method in ("post", "put", "patch", "delete"):
+                responses.setdefault("403", {})
+                if "requestBody" in op:
+                    responses.setdefault("413", {})
+            for status in list(responses):
+                if status in _ERROR_STATUS:
+                    responses[status] = {"description": _ERROR_STATUS[status], "content": body}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -137,10 +195,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await hub.stop()
             db.dispose()
 
-    app = FastAPI(
+    app = FastAPIOffline(  # /docs and /redoc with their assets served here: the bench network is offline
+        favicon_url="/favicon.ico",
+        swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
         title="EngineBench",
         version=engine_core.__version__,
-        description="Virtual engine / dynamometer test bench: runs, live sessions, signals, models.",
+        description=API_DESCRIPTION,
         lifespan=lifespan,
     )
     app.state.settings = settings

@@ -142,3 +142,16 @@ class Meta(BaseModel):
     run_statuses: list[str]
     limits: dict[str, float | int]
     paper_figures: dict[str, Any]
+
+
+class ErrorDetail(BaseModel):
+    status: int = Field(description="the HTTP status again")
+    code: str = Field(description="stable machine code, e.g. invalid_config, not_found, conflict, forbidden_origin")
+    message: str = Field(description="what is wrong and the allowed range or the next step")
+    field: str | None = Field(description="dotted path of the offending field or header, if one is to blame")
+
+
+class ErrorResponse(BaseModel):
+    """The body of every error response (4xx and 5xx)."""
+
+    error: ErrorDetail

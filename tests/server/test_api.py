@@ -242,3 +242,19 @@ def test_live_session_stops_once_nobody_holds_the_lease(tmp_path) -> None:
         assert run["status"] == "succeeded" and "no client held the control lease for 1 s" in run["reason"], run["reason"]
         assert [e["kind"] for e in run["events"]].count("unattended_stop") == 1
         assert run["n_samples"] > 0
+
+
+def test_openapi_documents_the_real_error_body(client: TestClient) -> None:
+    import jsonschema
+
+    spec = client.get("/openapi.json").json()
+    post = spec["paths"]["/api/runs"]["post"]["responses"]
+    for status in ("403", "413", "422", "409", "503"):
+        assert post[status]["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/ErrorResponse"}, status
+    assert "HTTPValidationError" not in json.dumps(spec)
+    assert "WS /api/runs/{run_id}/stream" in spec["info"]["description"]
+    # a real 422 conforms to the documented schema
+    body = client.post("/api/runs", json={"kind": "bench", "duration_s": -1}).json()
+    schema = {**spec["components"]["schemas"]["ErrorResponse"], "components": spec["components"]}
+    jsonschema.validate(body, schema)  # its $refs resolve in the embedded components
+    assert body["error"]["field"] == "duration_s"

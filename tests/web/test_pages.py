@@ -284,3 +284,13 @@ def test_run_view_actions_for_live_and_finished_runs(page_and_errors, server):
     page.click("#run-delete")
     page.wait_for_url("**/#/history", timeout=TIMEOUT_MS)
     assert httpx.get(f"{server}/api/runs/{rid}").status_code == 404
+
+
+def test_api_docs_render_without_a_cdn(page_and_errors, screenshots):
+    page, _ = page_and_errors  # the fixture aborts, and fails on, any request off 127.0.0.1
+    page.goto("/docs")
+    expect(page.locator(".swagger-ui .info .title")).to_contain_text("EngineBench", timeout=TIMEOUT_MS)
+    expect(page.locator(".opblock-summary-path", has_text="/api/runs").first).to_be_visible()
+    shot(page, screenshots, "api-docs")
+    page.goto("/redoc")
+    expect(page.get_by_text("/api/runs/{run_id}/signals").first).to_be_attached(timeout=TIMEOUT_MS)
