@@ -23,6 +23,10 @@ from engine_core.simulation import FlagEvents, load_signal
 LiveStatus = Literal["running", "succeeded", "tripped", "failed", "cancelled"]
 
 
+#: How a live session can end on request (see :meth:`LiveSession.stop`).
+StopKind = Literal["operator", "emergency", "cancel", "unattended", "shutdown"]
+
+
 @dataclass
 class LiveCommand:
     """The operator's current demands; ``None`` fields are left unchanged by :meth:`LiveSession.command`."""
@@ -132,22 +136,31 @@ class LiveSession:
             self.status, self.reason = "succeeded", f"reached the session limit of {self.config.max_duration_s:g} s"
         return rows
 
-    def stop(self, *, emergency: bool = False, unattended_s: float | None = None) -> None:
-        """End the session: a normal stop, an emergency stop (throttle closed, fuel cut), or
-        the watchdog's stop after ``unattended_s`` wall seconds with no client in control."""
+    def stop(self, how: StopKind = "operator", *, unattended_s: float = 0.0) -> None:
+        """End the session.
+
+        ``how``: ``"operator"`` (a normal stop), ``"emergency"`` (throttle closed, fuel cut),
+        ``"cancel"`` (ended by a cancel request, e.g. from the run history), ``"unattended"``
+        (the watchdog, after ``unattended_s`` wall seconds with no client in control) or
+        ``"shutdown"`` (the server is stopping).
+        """
         if self.status != "running":
             return
-        if emergency:
+        t = f"{self.time_s:.3f} s"
+        if how == "emergency":
             self.bench.state[L.S_FUEL_CUT] = 1.0
-            self.status, self.reason = "cancelled", f"emergency stop by the operator at {self.time_s:.3f} s"
-            self.events.append({"time_s": self.time_s, "kind": "emergency_stop", "message": self.reason})
-        elif unattended_s is not None:
-            self.status = "succeeded"
-            self.reason = (f"stopped at {self.time_s:.3f} s: no client held the control lease for {unattended_s:g} s "
-                           "(the operator's connection was lost)")
-            self.events.append({"time_s": self.time_s, "kind": "unattended_stop", "message": self.reason})
-        else:
-            self.status, self.reason = "succeeded", f"stopped by the operator at {self.time_s:.3f} s"
+        outcomes: dict[StopKind, tuple[LiveStatus, str, str | None]] = {
+            "operator": ("succeeded", f"stopped by the operator at {t}", None),
+            "emergency": ("cancelled", f"emergency stop by the operator at {t}", "emergency_stop"),
+            "cancel": ("cancelled", f"cancelled by request at {t}", "cancelled"),
+            "unattended": ("succeeded", f"stopped at {t}: no client held the control lease for {unattended_s:g} s "
+                                        "(the operator's connection was lost)", "unattended_stop"),
+            "shutdown": ("succeeded", f"stopped at {t}: the server shut down", None),
+        }
+        status, reason, event = outcomes[how]
+        self.status, self.reason = status, reason
+        if event is not None:
+            self.events.append({"time_s": self.time_s, "kind": event, "message": reason})
 
     def rows(self) -> np.ndarray:
         """Every sample recorded so far, sample-major ``(n, N_CHANNELS)``.

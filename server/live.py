@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from engine_core.config import LiveConfig
-from engine_core.live import LiveSession
+from engine_core.live import LiveSession, StopKind
 from engine_core.runs import rows_to_channels
 from server.db import Database, RunRow, utcnow
 from server.decimate import rate_decimate
@@ -42,7 +42,7 @@ class LiveRun:
     session: LiveSession
     lock: threading.Lock = field(default_factory=threading.Lock)
     stop_requested: threading.Event = field(default_factory=threading.Event)
-    stop_emergency: bool | None = None  # a requested stop, applied by the loop at the current time
+    stop_how: StopKind | None = None  # a requested stop, applied by the loop at the current time
     lease_token: str | None = None
     lease_expires: float = 0.0
     thread: threading.Thread | None = None
@@ -135,16 +135,17 @@ class LiveManager:
             demand = run.session.command(**{k: v for k, v in demands.items() if v is not None})
         return dict(vars(demand))
 
-    def stop(self, run_id: str, token: str | None, *, emergency: bool) -> None:
+    def stop(self, run_id: str, token: str | None, how: StopKind) -> None:
+        """Request a stop; a normal (``"operator"``) stop needs the lease if one is held."""
         run = self._require(run_id)
         with run.lock:
-            if not emergency:
+            if how == "operator":
                 held = run.lease_token is not None and run.lease_expires > time.monotonic()
                 if held:
                     self._check_lease(run, token)
             if run.session.status != "running":
                 raise Conflict(f"the session is already {run.session.status}", field="status")
-            run.stop_emergency = emergency or bool(run.stop_emergency)
+            run.stop_how = _stronger(run.stop_how, how)
         run.stop_requested.set()
 
     def demand(self, run_id: str) -> dict[str, Any] | None:
@@ -162,8 +163,7 @@ class LiveManager:
             runs = list(self._runs.values())
         for run in runs:
             with run.lock:
-                if run.stop_emergency is None:
-                    run.stop_emergency = False
+                run.stop_how = _stronger(run.stop_how, "shutdown")
             run.stop_requested.set()
         for run in runs:
             if run.thread is not None:
@@ -190,10 +190,10 @@ class LiveManager:
                     now = time.monotonic()
                     if run.lease_token is not None and run.lease_expires > now:
                         run.attended_monotonic = now
-                    if run.stop_emergency is not None:
-                        session.stop(emergency=run.stop_emergency)
+                    if run.stop_how is not None:
+                        session.stop(run.stop_how)
                     elif unattended_s > 0 and now - run.attended_monotonic > unattended_s:
-                        session.stop(unattended_s=unattended_s)
+                        session.stop("unattended", unattended_s=unattended_s)
                     new_events = session.events[n_events:]
                     n_events = len(session.events)
                     status = session.status
@@ -282,6 +282,14 @@ class LiveManager:
         with self._lock:
             self._runs.pop(run.run_id, None)
         self.hub.publish_end(run.run_id, status)
+
+
+#: Which requested stop wins when several arrive before the loop applies one.
+_STOP_RANK = {"shutdown": 0, "operator": 1, "cancel": 2, "emergency": 3}
+
+
+def _stronger(current: StopKind | None, new: StopKind) -> StopKind:
+    return new if current is None or _STOP_RANK[new] > _STOP_RANK[current] else current
 
 
 def _live_summary(rows: Any) -> dict[str, Any]:

@@ -461,7 +461,7 @@ class RunService:
         if row.status not in ACTIVE_STATUSES:
             raise Conflict(f"run {run_id} is already {row.status}", field="status")
         if self.live.get(run_id) is not None:
-            self.live.stop(run_id, None, emergency=True)
+            self.live.stop(run_id, None, "cancel")  # any client may end a session this way, as with the e-stop
         elif not self.jobs.cancel(run_id):
             raise Conflict(f"run {run_id} is not active in this server", field="status")
         return S.RunStatusPublic(id=run_id, status="cancelling")
@@ -488,7 +488,7 @@ class RunService:
 
     def stop(self, run_id: str, token: str | None, *, emergency: bool) -> S.RunStatusPublic:
         self._live_or_conflict(run_id)
-        self.live.stop(run_id, token, emergency=emergency)
+        self.live.stop(run_id, token, "emergency" if emergency else "operator")
         return S.RunStatusPublic(id=run_id, status="stopping")
 
     # --- signals ------------------------------------------------------------------------

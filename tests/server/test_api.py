@@ -258,3 +258,13 @@ def test_openapi_documents_the_real_error_body(client: TestClient) -> None:
     schema = {**spec["components"]["schemas"]["ErrorResponse"], "components": spec["components"]}
     jsonschema.validate(body, schema)  # its $refs resolve in the embedded components
     assert body["error"]["field"] == "duration_s"
+
+
+def test_cancel_ends_a_live_session_as_a_cancel_not_an_emergency_stop(client: TestClient) -> None:
+    rid = client.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0, "max_duration_s": 60}).json()["id"]
+    client.post(f"/api/runs/{rid}/lease")  # another client holds control ...
+    assert client.post(f"/api/runs/{rid}/stop").status_code == 409  # ... so a normal stop needs its token
+    assert client.post(f"/api/runs/{rid}/cancel").json() == {"id": rid, "status": "cancelling"}  # a cancel does not
+    run = wait_terminal(client, rid)
+    assert run["status"] == "cancelled" and run["reason"].startswith("cancelled by request at"), run["reason"]
+    assert [e["kind"] for e in run["events"]] == ["cancelled"]
