@@ -12,7 +12,15 @@ from typing import Any
 
 import numpy as np
 
-from engine_core.config import PAPER_RAMP_DOWN, PAPER_RAMP_UP, CruiseConfig, IdentificationConfig, PaperConfig, ValidationConfig
+from engine_core.config import (
+    PAPER_RAMP_DOWN,
+    PAPER_RAMP_UP,
+    CruiseConfig,
+    IdentificationConfig,
+    PaperConfig,
+    RunBase,
+    ValidationConfig,
+)
 from engine_core.control.cruise import CruiseDesign, design_cruise, simulate_cruise
 from engine_core.control.validation import validate_models
 from engine_core.errors import ConfigError
@@ -65,27 +73,91 @@ def _overlay_channels(overlays: dict[str, dict[str, np.ndarray]]) -> dict[str, n
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def validation_study(cfg: ValidationConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
-    """Identify SS / NARX / HW at the operating point, then validate each in the torque loop."""
+VALIDATED_METHODS = ("ss", "narx", "hw")
+
+
+def with_stored_models(doc: dict[str, Any], models: list[dict[str, Any]]) -> dict[str, Any]:
+    """A run document with the stored model documents ``models`` (in ``model_ids`` order) embedded.
+
+    For a validation, ``throttle_deg`` and ``methods`` default to the models' own operating
+    throttle and types; values the document gives are kept, and must agree
+    (:func:`check_stored_models`).
+    """
+    out = {**doc, "models": models}
+    if doc.get("kind") == "validation":
+        try:
+            ops = {round(float(m["model"]["u_offset"]), 6) for m in models}
+            methods = [str(m["method"]) for m in models]
+        except (KeyError, TypeError, ValueError):
+            return out  # not model documents: check_stored_models names the entry
+        if len(ops) == 1:
+            out.setdefault("throttle_deg", ops.pop())
+        if set(methods) <= set(VALIDATED_METHODS):
+            out.setdefault("methods", methods)
+    return out
+
+
+def _stored_entries(cfg: ValidationConfig | CruiseConfig) -> list[tuple[str, str, str, IdentifiedModel, dict[str, Any]]]:
+    """(field, reference, method, model, document) of each embedded model; refuses non-models."""
     if cfg.model_ids and not cfg.models:
         raise ConfigError("model_ids", "stored models are resolved by the run history; submit this run through the REST API")
-    if cfg.models:
+    out = []
+    for k, doc in enumerate(cfg.models):
+        name = f"model_ids.{k}" if k < len(cfg.model_ids) else f"models.{k}"
+        ref = cfg.model_ids[k] if k < len(cfg.model_ids) else f"models[{k}]"
         try:
-            models = {str(d["method"]): model_from_dict(d["model"]) for d in cfg.models}
+            method, model = str(doc["method"]), model_from_dict(doc["model"])
         except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
-            raise ConfigError("models", f"not a stored model document ({type(exc).__name__}: {exc})") from exc
-        for k, d in enumerate(cfg.models):
-            speed = (d.get("operating_point") or {}).get("speed_rpm")
-            if speed is not None and abs(float(speed) - cfg.speed_rpm) > 1e-6:
-                raise ConfigError(f"model_ids.{k}", f"the model was identified at {float(speed):g} rpm; this validation runs at {cfg.speed_rpm:g} rpm")
-        for name, m in models.items():
-            if not 1e-4 <= float(m.dt_s) <= 0.5:
-                raise ConfigError("models", f"the {name} model's dt_s = {m.dt_s!r} s is outside 1e-4 to 0.5 s")
-        ops = {round(m.u_offset, 6) for m in models.values()}
-        if len(ops) != 1:
-            raise ConfigError("model_ids", f"the models come from different operating points ({sorted(ops)} deg)")
+            raise ConfigError(name, f"{ref} is not a stored model document ({type(exc).__name__}: {exc})") from exc
+        speed = (doc.get("operating_point") or {}).get("speed_rpm")
+        if speed is not None and abs(float(speed) - cfg.speed_rpm) > 1e-6:
+            raise ConfigError(name, f"{ref} was identified at {float(speed):g} rpm; this run holds {cfg.speed_rpm:g} rpm")
+        if not 1e-4 <= float(model.dt_s) <= 0.5:
+            raise ConfigError(name, f"{ref} has dt_s = {model.dt_s!r} s, outside 1e-4 to 0.5 s")
+        out.append((name, ref, method, model, doc))
+    return out
+
+
+def stored_validation_models(cfg: ValidationConfig) -> tuple[dict[str, IdentifiedModel], float]:
+    """The stored models a validation config brings, by type, and their operating throttle [deg].
+
+    One SS, NARX or HW model per type, all identified at one throttle (``throttle_deg``)
+    and at the config's speed; a bad set raises :class:`ConfigError` naming the entry.
+    """
+    models: dict[str, IdentifiedModel] = {}
+    for name, ref, method, model, _ in _stored_entries(cfg):
+        if method not in VALIDATED_METHODS:
+            raise ConfigError(name, f"{ref} is a {method} model; validation takes SS, NARX and HW models")
+        if method in models:
+            raise ConfigError(name, f"{ref} is a second {method} model: choose one model per type")
+        models[method] = model
+    ops = sorted({round(float(m.u_offset), 6) for m in models.values()})
+    if len(ops) != 1:
+        raise ConfigError("model_ids", f"the models come from different operating points ({', '.join(f'{a:g}' for a in ops)} deg); "
+                                       "choose models of one operating point")
+    if abs(cfg.throttle_deg - ops[0]) > 1e-6:
+        raise ConfigError("throttle_deg", f"the stored models were identified at {ops[0]:g} deg, not {cfg.throttle_deg:g}; "
+                                          f"leave throttle_deg out or set it to {ops[0]:g}")
+    if set(cfg.methods) != set(models):
+        raise ConfigError("methods", f"methods {sorted(cfg.methods)} do not match the stored models' types {sorted(models)}; "
+                                     "leave methods out")
+    return models, ops[0]
+
+
+def check_stored_models(cfg: RunBase) -> None:
+    """Raise :class:`ConfigError` if a validation or cruise config brings a wrong set of stored models."""
+    if isinstance(cfg, ValidationConfig) and (cfg.models or cfg.model_ids):
+        stored_validation_models(cfg)
+    elif isinstance(cfg, CruiseConfig) and (cfg.models or cfg.model_ids):
+        stored_scheduling_models(cfg)
+
+
+def validation_study(cfg: ValidationConfig, progress: Progress = None, should_cancel: CancelCheck = None) -> StudyResult:
+    """Identify SS / NARX / HW at the operating point (or take stored models), then validate each in the torque loop."""
+    if cfg.models or cfg.model_ids:
+        models, throttle = stored_validation_models(cfg)
         model_docs: list[dict[str, Any]] = []
-        throttle, ident = ops.pop(), {"methods": {}, "source": "stored models"}
+        ident: dict[str, Any] = {"methods": {}, "source": "stored models"}
     else:
         _tick(progress, 0.05, "identifying models", should_cancel)
         models, ident, model_docs = identify_models(cfg, list(cfg.methods), cfg.throttle_deg, should_cancel)
@@ -142,22 +214,11 @@ def stored_scheduling_models(cfg: CruiseConfig) -> dict[float, tuple[IdentifiedM
     identified at that throttle and at the config's speed.  A bad set raises
     :class:`ConfigError` naming ``model_ids.<k>``.
     """
-    if cfg.model_ids and not cfg.models:
-        raise ConfigError("model_ids", "stored models are resolved by the run history; submit this run through the REST API")
     points = sorted({*cfg.schedule_throttle_deg, cfg.fixed_throttle_deg})
     found: dict[float, dict[str, tuple[IdentifiedModel, str]]] = {}
-    for k, doc in enumerate(cfg.models):
-        name = f"model_ids.{k}" if k < len(cfg.model_ids) else f"models.{k}"
-        ref = cfg.model_ids[k] if k < len(cfg.model_ids) else f"models[{k}]"
-        try:
-            method, model = str(doc["method"]), model_from_dict(doc["model"])
-        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
-            raise ConfigError(name, f"not a stored model document ({type(exc).__name__}: {exc})") from exc
+    for name, ref, method, model, _ in _stored_entries(cfg):
         if method not in ("ss", "tf"):
             raise ConfigError(name, f"{ref} is a {method} model; a cruise design takes SS and TF models")
-        speed = (doc.get("operating_point") or {}).get("speed_rpm")
-        if speed is not None and abs(float(speed) - cfg.speed_rpm) > 1e-6:
-            raise ConfigError(name, f"{ref} was identified at {float(speed):g} rpm; this design holds {cfg.speed_rpm:g} rpm")
         match = [a for a in points if abs(a - float(model.u_offset)) < 1e-6]
         if not match:
             raise ConfigError(name, f"{ref} was identified at {float(model.u_offset):g} deg, which is not a scheduling point "

@@ -33,6 +33,7 @@ from engine_core import __version__
 from engine_core.config import LiveConfig, parse_run_config
 from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
 from engine_core.runs import rows_to_channels
+from engine_core.studies import check_stored_models, with_stored_models
 from server import schemas as S
 from server.db import ACTIVE_STATUSES, Database, FastReader, ModelRow, ReadTooSlow, RunRow, utcnow
 from server.decimate import minmax_decimate, window
@@ -137,6 +138,7 @@ class RunService:
     def create(self, doc: Any, *, rerun_of: str | None = None) -> S.RunCreated:
         """Validate a run document, store it and start it (pool job, or live session)."""
         config = parse_run_config(self._resolve_models(doc), max_duration_s=self.settings.max_run_duration_s)
+        check_stored_models(config)  # a wrong set of stored models is a 422 now, not a failed run later
         canonical = config.model_dump(mode="json")
         is_live = isinstance(config, LiveConfig)
         (self.live if is_live else self.jobs).check_capacity()
@@ -165,7 +167,12 @@ class RunService:
 
     def _resolve_models(self, doc: Any) -> Any:
         """Embed the stored models a validation or cruise run references by id (``model_ids``)."""
-        if not (isinstance(doc, dict) and doc.get("kind") in ("validation", "cruise") and doc.get("model_ids")):
+        if not (isinstance(doc, dict) and doc.get("kind") in ("validation", "cruise")):
+            return doc
+        if not doc.get("model_ids"):
+            if doc.get("models"):
+                raise Unprocessable("models is filled in by the server from model_ids; send the stored models' ids "
+                                    "(GET /api/models) as model_ids", field="models")
             return doc
         ids = doc["model_ids"]
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
@@ -176,7 +183,7 @@ class RunService:
                 models.append(self.get_model(model_id).data)
             except NotFound as exc:
                 raise Unprocessable(f"no stored model with id {model_id!r}", field=f"model_ids.{k}") from exc
-        return {**doc, "models": models}
+        return with_stored_models(doc, models)
 
     def _fail_unstarted(self, run_id: str, reason: str) -> None:
         def _do(session: Any) -> None:

@@ -125,7 +125,7 @@ def test_validation_cancel_and_bad_embedded_models() -> None:
     out = execute(ValidationConfig(sequences=["63_64_nm"]), should_cancel=lambda: True)
     assert out.status == "cancelled"
     bad = execute(ValidationConfig(sequences=["63_64_nm"], models=[{"method": "ss", "model": []}]))
-    assert bad.status == "failed" and bad.reason.startswith("models:")
+    assert bad.status == "failed" and bad.reason.startswith("models.0:"), bad.reason
 
 
 def test_validation_refuses_stored_models_of_another_speed() -> None:

@@ -30,6 +30,20 @@ def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
     assert set(val["summary"]["rmse"]["63_64_nm"]) == {"ss", "hw"}
     assert val["summary"]["model_ids"] == [m["id"] for m in models]
     assert val["summary"]["operating_throttle_deg"] == 5.0
+    assert val["config"]["throttle_deg"] == 5.0 and sorted(val["config"]["methods"]) == ["hw", "ss"]  # taken from the models
+    # a wrong set of stored models is refused at once, naming the entry, before anything runs
+    ss_id = next(m["id"] for m in models if m["name"].startswith("ss"))
+    for doc, field in (
+        ({"model_ids": [ss_id, ss_id]}, "model_ids.1"),  # one model per type
+        ({"model_ids": [ss_id], "throttle_deg": 10.0}, "throttle_deg"),  # they were identified at 5 deg
+        ({"model_ids": [ss_id], "speed_rpm": 2500.0}, "model_ids.0"),  # and at 2000 rpm
+        ({"models": [{"method": "ss", "model": {}}]}, "models"),  # embedded documents are the server's job
+    ):
+        r = client.post("/api/runs", json={"kind": "validation", "sequences": ["63_64_nm"], **doc})
+        assert r.status_code == 422 and r.json()["error"]["field"] == field, (doc, r.text)
+    before = client.get("/api/runs").json()["total"]
+    assert client.post("/api/runs", json={"kind": "cruise", "model_ids": [ss_id]}).json()["error"]["field"] == "model_ids"
+    assert client.get("/api/runs").json()["total"] == before  # nothing stored
 
 
 def test_unknown_model_id_is_a_422_naming_the_entry(client: TestClient) -> None:

@@ -202,12 +202,13 @@ def test_validate_stored_models(page_and_errors, screenshots):
     box(hw5).check()
     expect(err).to_contain_text("different operating points")
     shot(page, screenshots, "validate-stored-picker-error")
-    # the server checks it too (while running): the failed run's reason is placed next to the picker
+    # the server checks it too, before anything runs: its 422 is placed next to the picker
     page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = true")
-    page.click("#kind-run")
-    page.wait_for_function("window.kindView.status === 'failed'", timeout=TIMEOUT_MS)
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#kind-run")
+    assert resp.value.status == 422 and resp.value.json()["error"]["field"] == "model_ids"
     expect(err).to_contain_text("different operating points")
-    expect(page.locator("#kind-results")).to_contain_text("failed")
+    errors[:] = [e for e in errors if "422" not in e]
     page.evaluate("window.EB_SKIP_CLIENT_VALIDATION = false")
     box(ss8).uncheck()
     box(ss5).check()
