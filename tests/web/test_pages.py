@@ -275,7 +275,10 @@ def test_run_view_actions_for_live_and_finished_runs(page_and_errors, server):
     for hidden in ("#run-cancel", "#run-rerun", "#run-delete"):
         expect(page.locator(hidden)).to_be_hidden()
     expect(page.locator("#run-console")).to_have_attribute("href", "#/bench")
-    page.click("#run-stop")
+    expect(page.locator("#run-stop")).to_be_visible()
+    with page.expect_response(lambda r: r.url.endswith(f"/api/runs/{rid}/stop"), timeout=TIMEOUT_MS) as resp:
+        page.click("#run-stop")
+    assert resp.value.status == 202, resp.value.text()
     run = wait_run_done(server, rid)
     assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator"), run["reason"]
     expect(page.locator("#run-stop")).to_be_hidden(timeout=TIMEOUT_MS)
