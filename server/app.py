@@ -195,8 +195,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await hub.stop()
             db.dispose()
 
-    app = FastAPIOffline(  # /docs and /redoc with their assets served here: the bench network is offline
+    app = FastAPIOffline(  # /docs with its assets served here: the bench network is offline
         favicon_url="/favicon.ico",
+        redoc_url=None,  # ReDoc fetches its logo from cdn.redoc.ly whatever it is told; Swagger UI at /docs does not
         swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
         title="EngineBench",
         version=engine_core.__version__,

@@ -294,6 +294,6 @@ def test_api_docs_render_without_a_cdn(page_and_errors, screenshots):
     page.goto("/docs")
     expect(page.locator(".swagger-ui .info .title")).to_contain_text("EngineBench", timeout=TIMEOUT_MS)
     expect(page.locator(".opblock-summary-path", has_text="/api/runs").first).to_be_visible()
+    expect(page.locator(".opblock-summary-path", has_text="/api/runs/{run_id}/signals").first).to_be_visible()
+    page.wait_for_load_state("networkidle")  # everything the page fetches has been fetched (and checked by the fixture)
     shot(page, screenshots, "api-docs")
-    page.goto("/redoc")
-    expect(page.get_by_text("/api/runs/{run_id}/signals").first).to_be_attached(timeout=TIMEOUT_MS)
