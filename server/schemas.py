@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 SortKey = Literal["created_at", "-created_at", "duration", "-duration", "wall_duration", "-wall_duration"]
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled", "tripped", "interrupted"]
@@ -33,6 +33,9 @@ class ModelSummary(BaseModel):
     run_id: str
     name: str
     created_at: datetime
+    method: str | None = Field(description="ss, narx, hw or tf")
+    throttle_deg: float | None = Field(description="operating throttle the model was identified at [deg]")
+    speed_rpm: float | None = Field(description="operating speed the model was identified at [rpm]; None for older models")
 
 
 class ModelPublic(ModelSummary):
@@ -42,6 +45,8 @@ class ModelPublic(ModelSummary):
 class ModelList(BaseModel):
     items: list[ModelSummary]
     total: int
+    limit: int
+    offset: int
 
 
 class RunSummary(BaseModel):
@@ -107,6 +112,12 @@ class LiveCommandIn(Strict):
     dyno_mode: Literal["speed", "torque", "off"] | None = None
     setpoint_rpm: float | None = Field(default=None, ge=0.0, le=8000.0, description="speed setpoint [rpm], 0-8000")
     load_torque_nm: float | None = Field(default=None, ge=-300.0, le=300.0, description="torque-mode load [Nm], -300..300")
+
+    @model_validator(mode="after")
+    def _something(self) -> LiveCommandIn:
+        if all(v is None for v in (self.throttle_deg, self.dyno_mode, self.setpoint_rpm, self.load_torque_nm)):
+            raise ValueError("give at least one of throttle_deg, dyno_mode, setpoint_rpm, load_torque_nm")
+        return self
 
 
 class DemandPublic(BaseModel):

@@ -116,8 +116,19 @@ def _summary(fields: dict[str, Any], progress: tuple[float, str] | None = None) 
     return S.RunSummary(**values)
 
 
+def _model_fields(m: ModelRow) -> dict[str, Any]:
+    """Id, name, type and operating point of a stored model, read from its document."""
+    d = m.data if isinstance(m.data, dict) else {}
+    op = d.get("operating_point") or {}
+    u0 = (d.get("model") or {}).get("u_offset") if isinstance(d.get("model"), dict) else None
+    throttle = op.get("throttle_deg", u0)
+    return {"id": m.id, "run_id": m.run_id, "name": m.name, "created_at": m.created_at, "method": d.get("method"),
+            "throttle_deg": None if throttle is None else float(throttle),
+            "speed_rpm": None if op.get("speed_rpm") is None else float(op["speed_rpm"])}
+
+
 def _model_summary(m: ModelRow) -> S.ModelSummary:
-    return S.ModelSummary(id=m.id, run_id=m.run_id, name=m.name, created_at=m.created_at)
+    return S.ModelSummary(**_model_fields(m))
 
 
 class RunService:
@@ -345,7 +356,9 @@ class RunService:
         rows, model_rows = fast.queries(
             [
                 (f"SELECT {', '.join(cols)} FROM runs WHERE id = ?", [run_id]),
-                ("SELECT id, run_id, name, created_at FROM models WHERE run_id = ? ORDER BY id", [run_id]),
+                ("SELECT id, run_id, name, created_at, json_extract(data, '$.method'),"
+                 " coalesce(json_extract(data, '$.operating_point.throttle_deg'), json_extract(data, '$.model.u_offset')),"
+                 " json_extract(data, '$.operating_point.speed_rpm') FROM models WHERE run_id = ? ORDER BY id", [run_id]),
             ],
             deadline_s=deadline_s,
         )
@@ -359,7 +372,8 @@ class RunService:
             elif c in _JSON_COLS:
                 v = json.loads(v) if v is not None else None
             fields[c] = v
-        models = [S.ModelSummary(id=m[0], run_id=m[1], name=m[2], created_at=parse(m[3])) for m in model_rows]
+        models = [S.ModelSummary(id=m[0], run_id=m[1], name=m[2], created_at=parse(m[3]), method=m[4],
+                                 throttle_deg=m[5], speed_rpm=m[6]) for m in model_rows]
         return fields, models
 
     def _fetch_run_orm(self, run_id: str) -> tuple[dict[str, Any] | None, builtins.list[S.ModelSummary]]:
@@ -519,6 +533,8 @@ class RunService:
         self, run_id: str, *, channels: str | None, t0: float | None, t1: float | None, max_points: int | None
     ) -> S.SignalsPublic:
         """Chosen channels over a time window, min/max-decimated to at most ``max_points``."""
+        if t0 is not None and t1 is not None and t1 < t0:
+            raise Unprocessable(f"the window ends (t1 = {t1:g} s) before it starts (t0 = {t0:g} s)", field="t1")
         row = self._row(run_id)
         source, data = self._channels_of(row)
         wanted = _parse_channels(channels, data)
@@ -591,20 +607,22 @@ class RunService:
         return f"enginebench-{row.kind}-{run_id}.parquet", sink.getvalue()
 
     # --- models -------------------------------------------------------------------------
-    def list_models(self, *, run_id: str | None, limit: int, offset: int) -> S.ModelList:
-        conds = [ModelRow.run_id == run_id] if run_id else []
+    def list_models(self, *, run_id: str | None, method: str | None, limit: int, offset: int) -> S.ModelList:
+        conds: list[Any] = [ModelRow.run_id == run_id] if run_id else []
+        if method:
+            conds.append(func.json_extract(col(ModelRow.data), "$.method") == method)
         with self.db.read() as session:
             total = session.exec(select(func.count()).select_from(ModelRow).where(*conds)).one()
             stmt = select(ModelRow).where(*conds).order_by(col(ModelRow.created_at).desc(), col(ModelRow.id))
             rows = session.exec(stmt.offset(offset).limit(limit)).all()
-        return S.ModelList(items=[_model_summary(m) for m in rows], total=int(total))
+        return S.ModelList(items=[_model_summary(m) for m in rows], total=int(total), limit=limit, offset=offset)
 
     def get_model(self, model_id: str) -> S.ModelPublic:
         with self.db.read() as session:
             m = session.get(ModelRow, model_id)
         if m is None:
             raise NotFound(f"no model with id {model_id!r}", field="id")
-        return S.ModelPublic(id=m.id, run_id=m.run_id, name=m.name, created_at=m.created_at, data=m.data)
+        return S.ModelPublic(**_model_fields(m), data=m.data)
 
 
 def _like_pattern(q: str) -> str:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
 
@@ -18,10 +18,11 @@ Service = Annotated[RunService, Depends(get_service)]
 def list_models(
     service: Service,
     run_id: Annotated[str | None, Query(max_length=64)] = None,
+    method: Literal["ss", "narx", "hw", "tf"] | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> S.ModelList:
-    return service.list_models(run_id=run_id, limit=limit, offset=offset)
+    return service.list_models(run_id=run_id, method=method, limit=limit, offset=offset)
 
 
 @router.get("/{model_id}", responses={404: {}})

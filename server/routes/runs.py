@@ -28,8 +28,8 @@ _RUN_CONFIG_BODY = {
 
 
 @router.post("", status_code=201, openapi_extra=_RUN_CONFIG_BODY, responses={422: {}, 409: {}, 503: {}})
-async def create_run(request: Request, service: Service) -> S.RunCreated:
-    """Store a run and start it; returns at once (status ``queued`` or ``running``)."""
+async def create_run(request: Request, response: Response, service: Service) -> S.RunCreated:
+    """Store a run and start it; returns at once (status ``queued`` or ``running``) with its ``Location``."""
     raw = await request.body()
     try:
         doc: Any = json.loads(raw)
@@ -37,7 +37,9 @@ async def create_run(request: Request, service: Service) -> S.RunCreated:
         raise Unprocessable(f"the body is not valid JSON: {exc}", field="<body>") from exc
     except RecursionError as exc:
         raise Unprocessable("the body nests JSON too deeply", field="<body>") from exc
-    return await run_in_threadpool(service.create, doc)
+    created = await run_in_threadpool(service.create, doc)
+    response.headers["Location"] = created.url
+    return created
 
 
 class _JSON(Response):

@@ -154,7 +154,7 @@ def test_delete_run(client: TestClient) -> None:
 
 
 def test_models_empty(client: TestClient) -> None:
-    assert client.get("/api/models").json() == {"items": [], "total": 0}
+    assert client.get("/api/models").json() == {"items": [], "total": 0, "limit": 50, "offset": 0}
     assert_error(client.get("/api/models/nope"), 404, "not_found", "id")
 
 
@@ -204,8 +204,12 @@ def test_error_413_oversized_body(client: TestClient, settings) -> None:
 
 
 def test_live_session_in_process(client: TestClient) -> None:
-    rid = client.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0, "max_duration_s": 60}).json()["id"]
+    created = client.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0, "max_duration_s": 60})
+    rid = created.json()["id"]
+    assert created.headers["location"] == f"/api/runs/{rid}"
     assert client.get(f"/api/runs/{rid}").json()["status"] == "running"
+    bad_window = client.get(f"/api/runs/{rid}/signals", params={"t0": 2.0, "t1": 1.0})
+    assert bad_window.status_code == 422 and bad_window.json()["error"]["field"] == "t1"
     assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 10}), 409, "conflict", "X-Lease-Token")
     lease = client.post(f"/api/runs/{rid}/lease").json()
     assert lease["expires_in_s"] == 30.0
@@ -214,6 +218,8 @@ def test_live_session_in_process(client: TestClient) -> None:
     hdr = {"X-Lease-Token": lease["token"]}
     assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 95}, headers=hdr), 422, "invalid_request",
                  "throttle_deg")
+    empty = client.post(f"/api/runs/{rid}/commands", json={}, headers=hdr)
+    assert empty.status_code == 422 and "at least one of throttle_deg" in empty.json()["error"]["message"], empty.text
     d = client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 12.5}, headers=hdr).json()
     assert d == {"throttle_deg": 12.5, "dyno_mode": "speed", "setpoint_rpm": 2000.0, "load_torque_nm": 0.0}
     assert client.get(f"/api/runs/{rid}").json()["live"] == {"lease_held": True, "demand": d}

@@ -63,8 +63,13 @@ def test_cruise_reuses_the_models_of_an_earlier_cruise_run_by_id(client: TestCli
     doc = {"kind": "cruise", "duration_s": 4.0, "controllers": ["gain_scheduled"], "schedule_throttle_deg": [3.0, 5.0]}
     first = wait_terminal(client, client.post("/api/runs", json=doc).json()["id"], timeout_s=120.0)
     assert first["status"] == "succeeded", first["reason"]
-    models = client.get("/api/models", params={"run_id": first["id"]}).json()["items"]
-    assert len(models) == 4  # SS and TF at 3 and 5 deg
+    listing = client.get("/api/models", params={"run_id": first["id"]}).json()
+    models = listing["items"]
+    assert len(models) == 4 and listing["limit"] == 50 and listing["offset"] == 0  # SS and TF at 3 and 5 deg
+    assert sorted((m["method"], m["throttle_deg"], m["speed_rpm"]) for m in models) == [
+        ("ss", 3.0, 2000.0), ("ss", 5.0, 2000.0), ("tf", 3.0, 2000.0), ("tf", 5.0, 2000.0)]
+    tf_only = client.get("/api/models", params={"run_id": first["id"], "method": "tf"}).json()
+    assert tf_only["total"] == 2 and {m["method"] for m in tf_only["items"]} == {"tf"}
     r = client.post("/api/runs", json={**doc, "model_ids": [m["id"] for m in models]})
     assert r.status_code == 201, r.text
     second = wait_terminal(client, r.json()["id"], timeout_s=120.0)
