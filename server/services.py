@@ -33,7 +33,6 @@ from engine_core import __version__
 from engine_core.config import LiveConfig, parse_run_config
 from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
 from engine_core.runs import rows_to_channels
-from engine_core.studies import check_stored_models, with_stored_models
 from server import schemas as S
 from server.db import ACTIVE_STATUSES, Database, FastReader, ModelRow, ReadTooSlow, RunRow, utcnow
 from server.decimate import minmax_decimate, window
@@ -149,7 +148,12 @@ class RunService:
     def create(self, doc: Any, *, rerun_of: str | None = None) -> S.RunCreated:
         """Validate a run document, store it and start it (pool job, or live session)."""
         config = parse_run_config(self._resolve_models(doc), max_duration_s=self.settings.max_run_duration_s)
-        check_stored_models(config)  # a wrong set of stored models is a 422 now, not a failed run later
+        if getattr(config, "models", None):
+            # a wrong set of stored models is a 422 now, not a failed run later; the analysis stack is
+            # imported here, on this path only, so the web server does not load it at start-up
+            from engine_core.studies import check_stored_models
+
+            check_stored_models(config)
         canonical = config.model_dump(mode="json")
         is_live = isinstance(config, LiveConfig)
         (self.live if is_live else self.jobs).check_capacity()
@@ -194,6 +198,8 @@ class RunService:
                 models.append(self.get_model(model_id).data)
             except NotFound as exc:
                 raise Unprocessable(f"no stored model with id {model_id!r}", field=f"model_ids.{k}") from exc
+        from engine_core.studies import with_stored_models  # see create(): only on the stored-model path
+
         return with_stored_models(doc, models)
 
     def _fail_unstarted(self, run_id: str, reason: str) -> None:
