@@ -4,11 +4,16 @@ COPY pyproject.toml README.md ./
 COPY engine_core ./engine_core
 COPY server ./server
 COPY web ./web
-RUN pip install --no-cache-dir .
+COPY examples ./examples
+# EXTRAS="[cluster]" adds Dask for the compose cluster profile
+ARG EXTRAS=""
+RUN pip install --no-cache-dir ".${EXTRAS}"
+# Settings come from these variables (and from docker-compose's environment), not from flags,
+# so that ENGINEBENCH_HOST / _PORT / _DATA_DIR set at run time take effect.
 ENV ENGINEBENCH_DATA_DIR=/data \
     ENGINEBENCH_HOST=0.0.0.0 \
     ENGINEBENCH_PORT=8000 \
-    NUMBA_CACHE_DIR=/data/numba-cache
+    ENGINEBENCH_CACHE_DIR=/data/cache
 VOLUME ["/data"]
 EXPOSE 8000
-CMD ["enginebench", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data"]
+CMD ["enginebench", "serve"]

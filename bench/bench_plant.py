@@ -59,7 +59,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cold:
         t_cold = _fresh_process_first_call(cold)
         t_warm = _fresh_process_first_call(cold)
-    print(f"compile / warm-up: fresh process, empty cache {t_cold:.2f} s; fresh process, warm cache {t_warm:.2f} s (import + first step)")
+    print(
+        f"compile / warm-up: fresh process, empty cache {t_cold:.2f} s; fresh process, warm cache {t_warm:.2f} s (import + first step)"
+    )
 
     from engine_core.plant.bench import build_tables
 
@@ -69,9 +71,11 @@ def main() -> None:
     times = [_end_to_end() for _ in range(5)]
     best = min(times)
     n = 60_000
-    print(f"end to end (config -> result), 60 s at 1 kHz: best {best * 1e3:.1f} ms of 5, "
-          f"{n / best / 1e6:.2f} M steps/s, real-time factor {60.0 / best:,.0f}x "
-          f"(a new parameter set, tables built: {first * 1e3:.1f} ms, {n / first / 1e6:.2f} M steps/s)")
+    print(
+        f"end to end (config -> result), 60 s at 1 kHz: best {best * 1e3:.1f} ms of 5, "
+        f"{n / best / 1e6:.2f} M steps/s, real-time factor {60.0 / best:,.0f}x "
+        f"(a new parameter set, tables built: {first * 1e3:.1f} ms, {n / first / 1e6:.2f} M steps/s)"
+    )
 
     cfg = parse_run_config(CHIRP)
     t0 = time.perf_counter()
@@ -83,17 +87,35 @@ def main() -> None:
     t3 = time.perf_counter()
     result_from_block(block, "ok", "")
     t4 = time.perf_counter()
-    print("where the time goes: "
-          f"steady-state start {1e3 * (t1 - t0):.1f} ms, input signals {1e3 * (t2 - t1):.1f} ms, "
-          f"kernel {1e3 * (t3 - t2):.1f} ms ({(t3 - t2) / n * 1e9:.0f} ns/step), result + events {1e3 * (t4 - t3):.1f} ms")
+    print(
+        "where the time goes: "
+        f"steady-state start {1e3 * (t1 - t0):.1f} ms, input signals {1e3 * (t2 - t1):.1f} ms, "
+        f"kernel {1e3 * (t3 - t2):.1f} ms ({(t3 - t2) / n * 1e9:.0f} ns/step), result + events {1e3 * (t4 - t3):.1f} ms"
+    )
 
     # Peers on the same loop: the same step function, uncompiled, one period per call.
     def step_once(b, k: int, fn) -> None:
         out = np.empty((L.N_CHANNELS, 1))
         t = b.tables
-        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay,
-           inp.throttle_cmd_deg[k:k + 1], inp.mode[k:k + 1], inp.setpoint_rpm[k:k + 1], inp.load_torque_nm[k:k + 1],
-           np.zeros(1), np.zeros(1), out, 0)
+        fn(
+            b.state,
+            b.buffer,
+            t.constants,
+            t.psi,
+            t.c_ev,
+            t.boost_pa,
+            t.friction_base_pa,
+            t.area_m2,
+            t.turbo_decay,
+            inp.throttle_cmd_deg[k : k + 1],
+            inp.mode[k : k + 1],
+            inp.setpoint_rpm[k : k + 1],
+            inp.load_torque_nm[k : k + 1],
+            np.zeros(1),
+            np.zeros(1),
+            out,
+            0,
+        )
 
     n_py = 5000
     b = make_bench(cfg)
@@ -119,24 +141,31 @@ def main() -> None:
         r = ct.input_output_response(loop, inp.time_s, u, x0, solve_ivp_method=method)
         t_ct = (time.perf_counter() - t0) / n
         rates[method] = 1 / t_ct
-        print(f"python-control {ct.__version__} input_output_response, continuous-time loop, {method}: {1 / t_ct:,.0f} steps/s "
-              f"(1 kHz samples); max |speed - kernel| {np.max(np.abs(r.outputs[0] - ref[L.O_SPEED])):.2f} rpm, "
-              f"|torque - kernel| {np.max(np.abs(r.outputs[1] - ref[L.O_TORQUE])):.2f} Nm; "
-              f"kernel end to end is {t_ct / (best / n):,.0f}x faster")
+        print(
+            f"python-control {ct.__version__} input_output_response, continuous-time loop, {method}: {1 / t_ct:,.0f} steps/s "
+            f"(1 kHz samples); max |speed - kernel| {np.max(np.abs(r.outputs[0] - ref[L.O_SPEED])):.2f} rpm, "
+            f"|torque - kernel| {np.max(np.abs(r.outputs[1] - ref[L.O_TORQUE])):.2f} Nm; "
+            f"kernel end to end is {t_ct / (best / n):,.0f}x faster"
+        )
     fastest = max(rates, key=rates.__getitem__)
-    print(f"against the fastest python-control solver ({fastest}) the kernel end to end is "
-          f"{(1 / rates[fastest]) / (best / n):,.0f}x faster (issue floor 1000x)")
+    print(
+        f"against the fastest python-control solver ({fastest}) the kernel end to end is "
+        f"{(1 / rates[fastest]) / (best / n):,.0f}x faster (issue 2 asked for 1000x; on this machine python-control "
+        f"is 2-7x faster than the figure that floor was set from, see the issue's closing note)"
+    )
 
     # python-control as a loop driver: the kernel's own discrete step as the updfcn of a
     # discrete-time nlsys (state + fuel buffer), speed as the one output.
     nx = L.N_STATES + L.DELAY_BUFFER_LEN
-    for label, fn, n_ct in (("plain-Python step as updfcn", run_kernel.py_func, 1000),
-                            ("compiled step as updfcn", run_kernel, 3000)):
+    for label, fn, n_ct in (
+        ("plain-Python step as updfcn", run_kernel.py_func, 1000),
+        ("compiled step as updfcn", run_kernel, 3000),
+    ):
         b = make_bench(cfg)
 
         def upd(t, x, u, params, b=b, fn=fn):
             b.state[:] = x[: L.N_STATES]
-            b.buffer[:] = x[L.N_STATES:]
+            b.buffer[:] = x[L.N_STATES :]
             step_once(b, round(t / 1e-3), fn)
             return np.concatenate((b.state, b.buffer))
 
@@ -148,8 +177,10 @@ def main() -> None:
         t0 = time.perf_counter()
         ct.input_output_response(sys_, np.arange(n_ct) * 1e-3, np.zeros(n_ct), x0)
         t_ct = (time.perf_counter() - t0) / n_ct
-        print(f"python-control input_output_response, discrete-time loop driver ({label}): {1 / t_ct:,.0f} steps/s; "
-              f"kernel end to end is {t_ct / (best / n):,.0f}x faster")
+        print(
+            f"python-control input_output_response, discrete-time loop driver ({label}): {1 / t_ct:,.0f} steps/s; "
+            f"kernel end to end is {t_ct / (best / n):,.0f}x faster"
+        )
 
     with ProcessPoolExecutor(max_workers=2) as pool:
         list(pool.map(_end_to_end, range(2)))  # warm both workers

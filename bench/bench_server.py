@@ -1,9 +1,11 @@
 """Server benchmark on 127.0.0.1: request latency under load and stream frame rate / latency.
 
 Prints p50/p99 latency of ``GET /api/runs``, ``GET /api/runs/{id}`` and ``POST /api/runs`` with
-50 concurrent clients while two paced jobs simulate, then frame rate, gaps and latency for
-one live session watched by 10 WebSocket clients.  Floors: p99 < 200 ms for list/get, no
-stalled frames (no gap > 0.5 s), >= 10 frames/s per watcher.
+50 concurrent clients while two paced jobs simulate and, at the same time, frame rate, gaps and
+latency for one live session watched by 10 WebSocket clients.  Floors: p99 < 200 ms for list/get,
+no stalled frames (no gap > 0.5 s), >= 10 frames/s per watcher.  The whole scenario runs twice:
+with authentication off (the loopback default) and on (every request and socket carries an API
+token, checked against the database), so the cost of authentication is visible.
 
 The load generator shares the machine's cores with the server, so it is kept cheap and its
 cost is reported: the 50 clients run as ``LOAD_PROCS`` OS processes, each an asyncio loop
@@ -58,8 +60,8 @@ def _cpu_self_s() -> float:
 
 
 # --- the load generator (runs in LOAD_PROCS child processes) ------------------------------
-def _requests(host: str, port: int, run_id: str, k: int) -> dict[str, bytes]:
-    h = f"Host: {host}:{port}\r\n"
+def _requests(host: str, port: int, run_id: str, k: int, auth: str) -> dict[str, bytes]:
+    h = f"Host: {host}:{port}\r\n" + (f"Authorization: Bearer {auth}\r\n" if auth else "")
     body = json.dumps({"kind": "bench", "duration_s": 0.2, "label": f"c{k}"}).encode()
     return {
         "GET /api/runs": f"GET /api/runs?limit=50 HTTP/1.1\r\n{h}\r\n".encode(),
@@ -84,7 +86,7 @@ async def _exchange(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, 
     return status
 
 
-async def _load_proc_main(host: str, port: int, run_id: str, ks: list[int], start_at: float) -> dict[str, Any]:
+async def _load_proc_main(host: str, port: int, run_id: str, ks: list[int], start_at: float, auth: str) -> dict[str, Any]:
     lat: dict[str, list[float]] = {n: [] for n in NAMES}
     errors = 0
     conns = [await asyncio.open_connection(host, port) for _ in ks]
@@ -94,7 +96,7 @@ async def _load_proc_main(host: str, port: int, run_id: str, ks: list[int], star
 
     async def client(k: int, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         nonlocal errors
-        reqs = _requests(host, port, run_id, k)
+        reqs = _requests(host, port, run_id, k, auth)
         i = 0
         while time.monotonic() < deadline:
             i += 1
@@ -112,14 +114,14 @@ async def _load_proc_main(host: str, port: int, run_id: str, ks: list[int], star
     return {"lat": lat, "errors": errors, "cpu_s": cpu}
 
 
-def _load_proc(host: str, port: int, run_id: str, ks: list[int], start_at: float, out: Any) -> None:
+def _load_proc(host: str, port: int, run_id: str, ks: list[int], start_at: float, auth: str, out: Any) -> None:
     try:
         import uvloop
 
         run: Any = uvloop.run
     except ImportError:
         run = asyncio.run
-    out.put(run(_load_proc_main(host, port, run_id, ks, start_at)))
+    out.put(run(_load_proc_main(host, port, run_id, ks, start_at, auth)))
 
 
 # --- CPU accounting from /proc ----------------------------------------------------------
@@ -150,14 +152,14 @@ def _machine_busy_s() -> float:
     return (f[0] + f[1] + f[2] + f[5] + f[6] + f[7]) / _TCK
 
 
-def load(base: str, run_id: str, server_pid: int) -> tuple[dict[str, list[float]], int, dict[str, float]]:
+def load(base: str, run_id: str, server_pid: int, auth: str) -> tuple[dict[str, list[float]], int, dict[str, float]]:
     """Drive the load from LOAD_PROCS processes; returns latencies, error count and CPU accounting."""
     host, port = base.removeprefix("http://").rsplit(":", 1)
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     start_at = time.time() + 2.0  # the children's start-up (interpreter, imports, connect) is not measured
     procs = [
-        ctx.Process(target=_load_proc, args=(host, int(port), run_id, list(range(p, N_CLIENTS, LOAD_PROCS)), start_at, out))
+        ctx.Process(target=_load_proc, args=(host, int(port), run_id, list(range(p, N_CLIENTS, LOAD_PROCS)), start_at, auth, out))
         for p in range(LOAD_PROCS)
     ]
     for p in procs:
@@ -184,12 +186,13 @@ def load(base: str, run_id: str, server_pid: int) -> tuple[dict[str, list[float]
 
 
 # --- the stream watchers (in this process) ---------------------------------------------
-async def watch(base: str, run_id: str, t0_wall: float, factor: float) -> dict[str, float]:
+async def watch(base: str, run_id: str, t0_wall: float, factor: float, auth: str) -> dict[str, float]:
     url = base.replace("http://", "ws://") + f"/api/runs/{run_id}/stream?channels=speed_rpm,engine_torque_nm,throttle_deg"
     arrivals: list[float] = []
     latencies: list[float] = []
     dropped = 0
-    async with websockets.connect(url) as ws:
+    headers = {"Authorization": f"Bearer {auth}"} if auth else {}
+    async with websockets.connect(url, additional_headers=headers) as ws:
         end = time.monotonic() + WATCH_S
         while time.monotonic() < end:
             msg = json.loads(await asyncio.wait_for(ws.recv(), timeout=5))
@@ -209,18 +212,59 @@ async def watch(base: str, run_id: str, t0_wall: float, factor: float) -> dict[s
     }
 
 
-async def main() -> int:
+def _token_for_bench(data: str) -> str:
+    """An admin account and API token on a fresh data directory (authentication on)."""
+    from server.db import Database
+    from server.principal import Principal
+    from server.settings import Settings
+    from server.users import Identity
+
+    identity = Identity(Database(Settings(data_dir=Path(data)).resolved_database_url))
+    identity.add_user("bench", "bench-password-1", "admin")
+    _, token = identity.create_token(Principal("bench", "admin", "session"), "bench", "admin")
+    identity.db.dispose()
+    return token
+
+
+async def scenario(auth_on: bool) -> bool:
     data = tempfile.mkdtemp(prefix="enginebench-bench-")
-    env = {"ENGINEBENCH_JOB_MAX_REALTIME_FACTOR": "20", "ENGINEBENCH_MAX_QUEUED_JOBS": "5000", "ENGINEBENCH_MAX_WORKERS": "2"}
+    env = {
+        "ENGINEBENCH_JOB_MAX_REALTIME_FACTOR": "20",
+        "ENGINEBENCH_MAX_QUEUED_JOBS": "5000",
+        "ENGINEBENCH_MAX_WORKERS": "2",
+        "ENGINEBENCH_QUOTA_ACTIVE_RUNS": "10000",
+    }
+    token = ""
+    if auth_on:
+        token = _token_for_bench(data)
+        env["ENGINEBENCH_AUTH"] = "on"
+    print(f"=== authentication {'ON (API token on every request and socket)' if auth_on else 'off (loopback default)'} ===")
     proc, base = start_server(data, env=env)
     ok = True
     ncpu = os.cpu_count() or 1
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
     try:
-        async with httpx.AsyncClient(base_url=base, timeout=30) as http:
+        async with httpx.AsyncClient(base_url=base, timeout=30, headers=headers) as http:
             jobs = [(await http.post("/api/runs", json={"kind": "bench", "duration_s": 400.0})).json()["id"] for _ in range(2)]
+            factor = 1.0
+            t_post = time.time()
+            live = (await http.post("/api/runs", json={"kind": "live", "realtime_factor": factor, "max_duration_s": 60})).json()
+            # the session's simulated t=0 is (within a thread start) its started_at, which is set after the
+            # simulator is set up; the POST's midpoint would count that set-up as stream latency
+            started = (await http.get(f"/api/runs/{live['id']}")).json()["started_at"]
+            t0_wall = datetime.fromisoformat(started).replace(tzinfo=UTC).timestamp() if started else (t_post + time.time()) / 2
         await asyncio.sleep(0.5)
-        lat, errors, cpu = await asyncio.to_thread(load, base, jobs[0], proc.pid)
-        print(f"load: {N_CLIENTS} concurrent clients ({LOAD_PROCS} processes) for {LOAD_S:g} s while 2 jobs simulate (paced 20x)")
+        cpu0 = time.process_time()
+        # the load and the watchers at the same time (the watchers start when the load window opens)
+        load_task = asyncio.create_task(asyncio.to_thread(load, base, jobs[0], proc.pid, token))
+        await asyncio.sleep(2.5)
+        results = await asyncio.gather(*(watch(base, live["id"], t0_wall, factor, token) for _ in range(N_WATCHERS)))
+        watch_cpu = time.process_time() - cpu0
+        lat, errors, cpu = await load_task
+        print(
+            f"load: {N_CLIENTS} concurrent clients ({LOAD_PROCS} processes) for {LOAD_S:g} s while 2 jobs simulate (paced 20x)"
+            f" and {N_WATCHERS} watchers follow a live session"
+        )
         for name in NAMES:
             v = lat[name]
             p50, p99 = pct(v, 0.5) * 1e3, pct(v, 0.99) * 1e3
@@ -231,40 +275,44 @@ async def main() -> int:
         print(f"  throughput: {n_req / cpu['wall_s']:.0f} requests/s; 4xx/5xx responses: {errors}")
         w, c = cpu["wall_s"], ncpu * cpu["wall_s"]
         print(f"  CPU over the {w:.1f} s window ({ncpu} cores = {c:.1f} CPU-s available):")
-        for label, key in (("load generator", "loadgen_s"), ("server process", "server_s"), ("2 sim workers", "workers_s"),
-                           ("other processes", "other_s")):
+        for label, key in (
+            ("load generator", "loadgen_s"),
+            ("server process", "server_s"),
+            ("2 sim workers", "workers_s"),
+            ("other processes", "other_s"),
+        ):
             print(f"    {label:16s} {cpu[key]:5.2f} CPU-s  ({100 * cpu[key] / c:4.1f}% of the machine)")
-        print(f"  load generator CPU per request: {1e6 * cpu['loadgen_s'] / max(1, n_req):.0f} us; "
-              f"server CPU per request: {1e6 * cpu['server_s'] / max(1, n_req):.0f} us")
-
-        async with httpx.AsyncClient(base_url=base, timeout=30) as http:  # fresh: the first one's connections idled out
+        print(
+            f"  load generator CPU per request: {1e6 * cpu['loadgen_s'] / max(1, n_req):.0f} us; "
+            f"server CPU per request: {1e6 * cpu['server_s'] / max(1, n_req):.0f} us"
+        )
+        async with httpx.AsyncClient(base_url=base, timeout=30, headers=headers) as http:
+            await http.post(f"/api/runs/{live['id']}/estop")
             for rid in jobs:
                 await http.post(f"/api/runs/{rid}/cancel")
-            factor = 1.0
-            t_post = time.time()
-            live = (await http.post("/api/runs", json={"kind": "live", "realtime_factor": factor, "max_duration_s": 60})).json()
-            # the session's simulated t=0 is (within a thread start) its started_at, which is set after the
-            # simulator is set up; the POST's midpoint would count that set-up as stream latency
-            started = (await http.get(f"/api/runs/{live['id']}")).json()["started_at"]
-            t0_wall = datetime.fromisoformat(started).replace(tzinfo=UTC).timestamp() if started else (t_post + time.time()) / 2
-            cpu0 = time.process_time()
-            results = await asyncio.gather(*(watch(base, live["id"], t0_wall, factor) for _ in range(N_WATCHERS)))
-            watch_cpu = time.process_time() - cpu0
-            await http.post(f"/api/runs/{live['id']}/estop")
-        print(f"stream: 1 live session (realtime x{factor:g}), {N_WATCHERS} watchers for {WATCH_S:g} s")
+        print(f"stream: 1 live session (realtime x{factor:g}), {N_WATCHERS} watchers for {WATCH_S:g} s during the load")
         fps = [r["fps"] for r in results]
         gaps = [r["max_gap_s"] for r in results]
         print(f"  frames/s per watcher: min={min(fps):.1f} mean={statistics.mean(fps):.1f} max={max(fps):.1f}")
-        print(f"  largest gap between frames: {max(gaps) * 1e3:.0f} ms; dropped frames total: {sum(r['dropped'] for r in results):.0f}")
-        print(f"  sample-to-client latency: p50={statistics.mean(r['lat_p50_s'] for r in results) * 1e3:.0f} ms "
-              f"p99(max over watchers)={max(r['lat_p99_s'] for r in results) * 1e3:.0f} ms")
+        print(
+            f"  largest gap between frames: {max(gaps) * 1e3:.0f} ms; dropped frames total: {sum(r['dropped'] for r in results):.0f}"
+        )
+        print(
+            f"  sample-to-client latency: p50={statistics.mean(r['lat_p50_s'] for r in results) * 1e3:.0f} ms "
+            f"p99(max over watchers)={max(r['lat_p99_s'] for r in results) * 1e3:.0f} ms"
+        )
         print(f"  watcher (client) CPU: {watch_cpu:.2f} s")
         if min(fps) < 10 or max(gaps) > 0.5:
             ok = False
         print("floors:", "met" if ok else "NOT met")
     finally:
         stop_server(proc)
-    return 0 if ok else 1
+    return ok
+
+
+async def main() -> int:
+    results = [await scenario(auth_on) for auth_on in (False, True)]
+    return 0 if all(results) else 1
 
 
 if __name__ == "__main__":

@@ -96,7 +96,9 @@ def prbs(
     tau = time_s - start_s
     n_bits = int(np.ceil(max(float(tau.max()), 0.0) / bit_time_s)) + 1
     bits = np.random.default_rng(seed).integers(0, 2, n_bits) * 2.0 - 1.0
-    idx = np.clip((tau // bit_time_s).astype(np.int64), 0, n_bits - 1)
+    # a relative 1e-9 guard: sample times k*dt are not exact in binary, and without it a bit lasts
+    # 49 or 51 samples wherever (k*dt) / bit_time_s lands just below an integer
+    idx = np.clip(np.floor(tau / bit_time_s + 1e-9).astype(np.int64), 0, n_bits - 1)
     out = amplitude * bits[idx]
     out[tau < 0.0] = 0.0
     return out

@@ -18,8 +18,9 @@ from engine_core.config import BenchConfig, LoadProfile, ThrottleSignal
 from engine_core.plant import layout as L
 from engine_core.plant.bench import Bench
 from engine_core.plant.params import LimitParams, SensorParams
+from engine_core.summaries import BenchSummary, summarize_channels
 
-Status = Literal["ok", "tripped", "failed", "cancelled"]
+Status = Literal["succeeded", "tripped", "failed", "cancelled"]
 
 _FLAG_EVENTS = (
     (L.FLAG_OVERSPEED_WARNING, "overspeed_warning", "measured speed above the overspeed warning threshold"),
@@ -41,14 +42,15 @@ class SimulationResult:
     reason: str = ""
     trip_time_s: float | None = None
     events: tuple[dict[str, object], ...] = ()
-    summary: dict[str, float] = field(default_factory=dict)
+    summary: BenchSummary = field(default_factory=lambda: BenchSummary(n_samples=0, duration_s=0.0))
 
 
 class ThrottleController(Protocol):
-    """An external throttle controller: called once per control period with the previous
-    sample's channel vector (NaN before the first sample); returns the throttle [deg]."""
+    """An external throttle controller, called once per control period."""
 
-    def __call__(self, time_s: float, previous: np.ndarray, /) -> float: ...
+    def __call__(self, time_s: float, previous: np.ndarray, /) -> float:
+        """The throttle [deg] from the previous sample's channel vector (NaN before the first sample)."""
+        ...
 
 
 def throttle_signal(spec: ThrottleSignal, time_s: np.ndarray) -> np.ndarray:
@@ -62,7 +64,9 @@ def throttle_signal(spec: ThrottleSignal, time_s: np.ndarray) -> np.ndarray:
         case "ramp":
             return signals.ramp(t, spec.start_deg, spec.end_deg, spec.start_s, spec.end_s)
         case "chirp":
-            return spec.offset_deg + signals.chirp(t, spec.amplitude_deg, spec.start_hz, spec.end_hz, spec.duration_s, spec.start_s)
+            return spec.offset_deg + signals.chirp(
+                t, spec.amplitude_deg, spec.start_hz, spec.end_hz, spec.duration_s, spec.start_s
+            )
         case "multisine":
             return spec.offset_deg + signals.multisine(
                 t, spec.amplitude_deg, spec.min_hz, spec.max_hz, spec.n_tones, spec.seed, spec.start_s
@@ -176,18 +180,6 @@ def result_from_block(block: np.ndarray, status: Status, reason: str, trip_time_
     """Wrap a channel-major kernel output block as a :class:`SimulationResult`."""
     channels = {name: block[k] for k, (name, _) in enumerate(L.CHANNELS)}
     t = channels["time_s"]
-    summary: dict[str, float] = {"n_samples": float(len(t)), "duration_s": float(len(t)) * 1e-3}
-    if len(t):
-        last = slice(max(0, len(t) - 1000), len(t))
-        summary.update(
-            final_speed_rpm=float(channels["speed_rpm"][-1]),
-            max_speed_rpm=float(channels["speed_rpm"].max()),
-            min_speed_rpm=float(channels["speed_rpm"].min()),
-            max_abs_speed_error_rpm=float(np.abs(channels["speed_error_rpm"]).max()),
-            mean_engine_torque_last_1s_nm=float(channels["engine_torque_nm"][last].mean()),
-            mean_dyno_torque_last_1s_nm=float(channels["dyno_torque_nm"][last].mean()),
-            max_engine_torque_nm=float(channels["engine_torque_nm"].max()),
-        )
     return SimulationResult(
         time_s=t,
         channels=channels,
@@ -196,17 +188,18 @@ def result_from_block(block: np.ndarray, status: Status, reason: str, trip_time_
         reason=reason,
         trip_time_s=trip_time_s,
         events=tuple(FlagEvents().feed(t, channels["flags"])),
-        summary=summary,
+        summary=summarize_channels(channels, trip_time_s=trip_time_s),
     )
 
 
-def _status_of(code: int, last: np.ndarray) -> tuple[Status, str, float | None]:
+def status_of(code: int, last: np.ndarray) -> tuple[Status, str, float | None]:
+    """Run status, reason and trip time of a kernel `CODE_*` with the last written sample."""
     if code == L.CODE_TRIPPED:
         t_trip = float(last[L.O_TIME])
         return "tripped", f"overspeed trip at {t_trip:.3f} s: measured {float(last[L.O_SPEED_MEAS]):.0f} rpm", t_trip
     if code == L.CODE_NONFINITE:
         return "failed", "non-finite simulator state (NaN or inf) detected", None
-    return "ok", "", None
+    return "succeeded", "", None
 
 
 def simulate_bench(
@@ -239,7 +232,7 @@ def simulate_bench(
     n = len(inputs.time_s)
     out = np.empty((L.N_CHANNELS, n))
     chunk = max(1, round(chunk_s / bench.dt_s))
-    status: Status = "ok"
+    status: Status = "succeeded"
     reason, trip_time = "", None
     k = 0
     throttle = inputs.throttle_cmd_deg
@@ -248,8 +241,9 @@ def simulate_bench(
     while k < n:
         end = min(n, k + chunk)
         if controller is None:
-            block, code = bench.advance(throttle[k:end], inputs.mode[k:end], inputs.setpoint_rpm[k:end],
-                                        inputs.load_torque_nm[k:end], out, k)
+            block, code = bench.advance(
+                throttle[k:end], inputs.mode[k:end], inputs.setpoint_rpm[k:end], inputs.load_torque_nm[k:end], out, k
+            )
             done = block.shape[1]
         else:
             done, code = 0, L.CODE_OK
@@ -258,15 +252,22 @@ def simulate_bench(
                 j = k + done
                 previous = out[:, j - 1] if j > 0 else np.full(L.N_CHANNELS, np.nan)
                 throttle[j] = controller(float(inputs.time_s[j]), previous)
-                step, code = bench.step_arrays(throttle[j:j + 1], inputs.mode[j:j + 1], inputs.setpoint_rpm[j:j + 1],
-                                               inputs.load_torque_nm[j:j + 1], speed_noise[done:done + 1],
-                                               flange_noise[done:done + 1], out, j)
+                step, code = bench.step_arrays(
+                    throttle[j : j + 1],
+                    inputs.mode[j : j + 1],
+                    inputs.setpoint_rpm[j : j + 1],
+                    inputs.load_torque_nm[j : j + 1],
+                    speed_noise[done : done + 1],
+                    flange_noise[done : done + 1],
+                    out,
+                    j,
+                )
                 done += step
         k += done
         if on_chunk is not None and done:
-            on_chunk(out[:, k - done:k], k / n)
+            on_chunk(out[:, k - done : k], k / n)
         if code != L.CODE_OK:
-            status, reason, trip_time = _status_of(code, out[:, k - 1] if k else np.zeros(L.N_CHANNELS))
+            status, reason, trip_time = status_of(code, out[:, k - 1] if k else np.zeros(L.N_CHANNELS))
             break
         if should_cancel is not None and should_cancel() and k < n:
             status, reason = "cancelled", f"cancelled at {k * bench.dt_s:.3f} s"

@@ -6,15 +6,18 @@ Every error response has the body ``{"error": {"status", "code", "message", "fie
 
 from __future__ import annotations
 
+import errno
 import logging
+import sqlite3
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from engine_core.errors import ConfigError, EngineCoreError
+from engine_core import ConfigError, DatasetError, DatasetTooLarge, EngineCoreError
 
 log = logging.getLogger(__name__)
 
@@ -25,10 +28,11 @@ class ApiError(Exception):
     status = 400
     code = "bad_request"
 
-    def __init__(self, message: str, *, field: str | None = None) -> None:
+    def __init__(self, message: str, *, field: str | None = None, retry_after_s: int | None = None) -> None:
         super().__init__(message)
         self.message = message
         self.field = field
+        self.retry_after_s = retry_after_s
 
 
 class NotFound(ApiError):
@@ -39,13 +43,64 @@ class Conflict(ApiError):
     status, code = 409, "conflict"
 
 
+class WrongKind(Conflict):
+    """An action on a run of a kind it does not apply to: always 409 ``wrong_kind`` on field ``kind``."""
+
+    code = "wrong_kind"
+
+    def __init__(self, run_id: str, kind: str, wanted: str) -> None:
+        super().__init__(f"run {run_id} is a {kind} run; this applies to {wanted} runs only", field="kind")
+        self.kind = kind
+
 
 class Unprocessable(ApiError):
+    """Every 422 has the code ``invalid``, whichever layer found the problem."""
+
     status, code = 422, "invalid"
 
 
 class ServiceUnavailable(ApiError):
     status, code = 503, "unavailable"
+
+
+class ReplicaTimeout(ApiError):
+    """The server replica that runs a live session did not answer a forwarded request in time."""
+
+    status, code = 504, "replica_timeout"
+
+
+class Unauthorized(ApiError):
+    status, code = 401, "unauthenticated"
+
+
+class Forbidden(ApiError):
+    status, code = 403, "forbidden"
+
+
+class TooManyRequests(ApiError):
+    status, code = 429, "quota_exceeded"
+
+
+class InsufficientStorage(ApiError):
+    status, code = 507, "insufficient_storage"
+
+
+class SignalsDamaged(ApiError):
+    """A run's signal file is missing, truncated or does not match its stored sha256."""
+
+    status, code = 409, "signals_damaged"
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """``True`` for ``OSError(ENOSPC)`` and SQLite's "database or disk is full", however wrapped."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if isinstance(seen, sqlite3.OperationalError | OperationalError) and "disk is full" in str(seen):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def error_body(status: int, code: str, message: str, field: str | None = None) -> dict[str, Any]:
@@ -57,7 +112,14 @@ def error_response(status: int, code: str, message: str, field: str | None = Non
     return JSONResponse(error_body(status, code, message, field), status_code=status)
 
 
-_HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 409: "conflict", 413: "payload_too_large"}
+_HTTP_CODES = {
+    400: "bad_request",
+    404: "not_found",
+    405: "method_not_allowed",
+    409: "conflict",
+    413: "payload_too_large",
+    415: "unsupported_media_type",
+}
 
 
 def _loc_field(loc: tuple[Any, ...] | list[Any]) -> str:
@@ -81,23 +143,34 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(ApiError)
     async def _api_error(_: Request, exc: ApiError) -> JSONResponse:
-        return error_response(exc.status, exc.code, exc.message, exc.field)
+        resp = error_response(exc.status, exc.code, exc.message, exc.field)
+        if exc.retry_after_s is not None:
+            resp.headers["Retry-After"] = str(exc.retry_after_s)
+        return resp
 
     @app.exception_handler(ConfigError)
     async def _config_error(_: Request, exc: ConfigError) -> JSONResponse:
-        return error_response(422, "invalid_config", exc.message, exc.field)
+        return error_response(422, "invalid", exc.message, exc.field)
+
+    @app.exception_handler(DatasetTooLarge)
+    async def _dataset_too_large(_: Request, exc: DatasetTooLarge) -> JSONResponse:
+        return error_response(413, "payload_too_large", exc.message, exc.field)
+
+    @app.exception_handler(DatasetError)
+    async def _dataset_error(_: Request, exc: DatasetError) -> JSONResponse:
+        return error_response(422, "invalid", exc.message, exc.field)
 
     @app.exception_handler(EngineCoreError)
     async def _engine_error(_: Request, exc: EngineCoreError) -> JSONResponse:
-        return error_response(422, "engine_error", str(exc), None)
+        return error_response(422, "invalid", str(exc), None)
 
     @app.exception_handler(RequestValidationError)
     async def _request_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         errors = list(exc.errors())
         if not errors:
-            return error_response(422, "invalid_request", "invalid request", None)
+            return error_response(422, "invalid", "invalid request", None)
         first = errors[0]
-        return error_response(422, "invalid_request", _validation_message(first), _loc_field(first.get("loc", ())))
+        return error_response(422, "invalid", _validation_message(first), _loc_field(first.get("loc", ())))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -107,7 +180,18 @@ def install_error_handlers(app: FastAPI) -> None:
             resp.headers.update(exc.headers)
         return resp
 
+    @app.exception_handler(OSError)
+    @app.exception_handler(OperationalError)
+    async def _storage_error(_: Request, exc: Exception) -> JSONResponse:
+        if is_disk_full(exc):
+            log.error("write failed, the disk is full: %s", exc)
+            return error_response(507, "insufficient_storage", "the server's disk is full; the change was not stored", None)
+        log.exception("storage error", exc_info=exc)
+        return error_response(500, "internal_error", "internal server error", None)
+
     @app.exception_handler(Exception)
     async def _unhandled(_: Request, exc: Exception) -> JSONResponse:
+        if is_disk_full(exc):
+            return await _storage_error(_, exc)
         log.exception("unhandled error", exc_info=exc)
         return error_response(500, "internal_error", "internal server error", None)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from server.decimate import minmax_decimate
+from server.stream_messages import message
 
 #: At most this many points per channel in one frame (a burst from an unpaced job is re-decimated).
 MAX_FRAME_POINTS = 1000
@@ -200,7 +201,7 @@ class StreamHub:
         if stream is None:
             return
         self._flush(stream)  # samples before the event go out first
-        body = _dumps({"type": "event", **jsonable(event)})
+        body = _dumps(message("event", **jsonable(event)))
         for sub in stream.subscribers:
             sub.put("event", body)
 
@@ -210,7 +211,7 @@ class StreamHub:
             return
         stream.status = status
         self._flush(stream)
-        body = _dumps({"type": "end", "status": status})
+        body = _dumps(message("end", status=status))
         for sub in stream.subscribers:
             sub.put("end", body)
             sub.close()
@@ -227,7 +228,7 @@ class StreamHub:
         if len(t) > MAX_FRAME_POINTS:
             t, cols = minmax_decimate(t, cols, MAX_FRAME_POINTS)
         stream.seq += 1
-        head = {"type": "frame", "seq": stream.seq, "dropped": 0, "status": stream.status, "progress": stream.progress}
+        head = message("frame", seq=stream.seq, dropped=0, status=stream.status, progress=stream.progress)
         t_json = _dumps(_finite_list(t))
         col_json = {n: _dumps(_finite_list(v)) for n, v in cols.items()}
         bodies: dict[tuple[str, ...] | None, str] = {}

@@ -62,8 +62,10 @@ class OriginGuard:
         host = _header(scope, b"host") or ""
         if netloc and (netloc == _host_netloc(host, scope.get("scheme", "http")) or netloc in self.allowed):
             return None
-        return (f"cross-origin request refused: Origin {origin!r} is not this server ({host or 'no Host header'}); "
-                "list it in ENGINEBENCH_ALLOWED_ORIGINS to allow it")
+        return (
+            f"cross-origin request refused: Origin {origin!r} is not this server ({host or 'no Host header'}); "
+            "list it in ENGINEBENCH_ALLOWED_ORIGINS to allow it"
+        )
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         reason = self.refused(scope)

@@ -3,7 +3,8 @@
 :func:`start_server` runs ``uvicorn`` on 127.0.0.1 (a free port unless given) in its own
 process group with the data directory given, and waits until ``/api/health`` answers and
 the workers are warm.  :func:`stop_server` ends that process group (the server and its
-worker processes), and only that group.
+worker processes), and only that group.  :func:`postgres_database` makes a throwaway
+PostgreSQL database per test on the server named by ``ENGINEBENCH_TEST_POSTGRES_URL``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -45,9 +47,25 @@ def start_server(
     full_env = {**os.environ, "ENGINEBENCH_DATA_DIR": str(data), "ENGINEBENCH_PORT": str(port), **(env or {})}
     log = open(data / f"server-{port}.log", "ab")  # noqa: SIM115 - the child keeps the handle
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "server.app:factory", "--host", "127.0.0.1", "--port", str(port),
-         "--ws", "websockets-sansio", "--log-level", "warning"],
-        env=full_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "--factory",
+            "server.app:factory",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--ws",
+            "websockets-sansio",
+            "--log-level",
+            "warning",
+        ],
+        env=full_env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
     )
     log.close()
     base_url = f"http://127.0.0.1:{port}"
@@ -80,3 +98,48 @@ def stop_server(proc: subprocess.Popen[bytes], *, timeout_s: float = 15.0) -> No
     with contextlib.suppress(ProcessLookupError):
         os.killpg(pgid, signal.SIGKILL)  # leftover workers of this group only
     proc.wait(timeout=5)
+
+
+#: Where the tests find a PostgreSQL server to create their throwaway databases on (trust auth).
+POSTGRES_ADMIN_URL_ENV = "ENGINEBENCH_TEST_POSTGRES_URL"
+DEFAULT_POSTGRES_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+
+
+def postgres_admin_url() -> str:
+    """URL of the PostgreSQL database used to create and drop the tests' own databases."""
+    return os.environ.get(POSTGRES_ADMIN_URL_ENV) or DEFAULT_POSTGRES_ADMIN_URL
+
+
+def postgres_reachable(timeout_s: float = 3.0) -> str | None:
+    """``None`` if the admin PostgreSQL answers, else why not."""
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    url = make_url(postgres_admin_url())
+    try:
+        psycopg.connect(
+            url.set(drivername="postgresql").render_as_string(hide_password=False), connect_timeout=max(1, int(timeout_s))
+        ).close()
+    except psycopg.Error as exc:
+        return f"{url.render_as_string(hide_password=True)}: {exc}".strip()
+    return None
+
+
+@contextlib.contextmanager
+def postgres_database(prefix: str = "ebtest") -> Iterator[str]:
+    """A new, empty PostgreSQL database for one test; dropped afterwards (connections and all)."""
+    import uuid
+
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    admin = make_url(postgres_admin_url())
+    dsn = admin.set(drivername="postgresql").render_as_string(hide_password=False)
+    name = f"{prefix}_{uuid.uuid4().hex[:16]}"
+    with psycopg.connect(dsn, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield admin.set(database=name).render_as_string(hide_password=False)
+    finally:
+        with psycopg.connect(dsn, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')

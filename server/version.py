@@ -16,7 +16,11 @@ def code_version() -> str:
     try:
         out = subprocess.run(
             ["git", "describe", "--always", "--dirty", "--tags"],
-            cwd=root, capture_output=True, text=True, timeout=5, check=False,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         desc = out.stdout.strip() if out.returncode == 0 else ""
     except (OSError, subprocess.SubprocessError):

@@ -1,8 +1,8 @@
 """Code that runs inside a simulation worker process.
 
 The pool starts workers with :func:`init_worker`, which receives the shared message queue
-(worker → server: ``started``, ``progress``, ``samples``, ``event`` and finally ``result``
-messages, in order) and the shared cancel-flag array, and warms the compiled simulator up.
+(worker → server: :class:`Started`, :class:`Progress`, :class:`Samples`, :class:`Event` and
+finally :class:`Finished` messages, in order) and the shared cancel-flag array, and warms the compiled simulator up.
 :func:`run_job` runs one config, decimates chunks for the stream here (so only ~100 Hz
 crosses the process boundary), writes the full-resolution signals file itself (atomic)
 and reports the result through the queue.  The worker never touches the database.
@@ -11,6 +11,8 @@ and reports the result through the queue.  The worker never touches the database
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -19,13 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from engine_core.config import AnyRunConfig, parse_run_config
-from engine_core.errors import ConfigError
-from engine_core.runs import execute
-from engine_core.simulation import FlagEvents
+from engine_core import AnyRunConfig, ConfigError, FlagEvents, execute, parse_run_config
 from server.decimate import rate_decimate
 from server.hub import jsonable
-from server.storage import write_signals
+from server.storage import file_sha256, write_signals
 
 _queue: Any = None
 _cancel: Any = None
@@ -33,6 +32,8 @@ _parent_pid: int = 0
 
 #: Samples are shipped to the server at most this often [s].
 SHIP_PERIOD_S = 0.05
+#: A worker checks this often whether its server is still alive [s].
+PARENT_POLL_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,51 @@ class JobSpec:
     stream_rate_hz: float
 
 
+@dataclass(frozen=True)
+class Started:
+    """The worker began the run at ``wall_time`` (Unix time [s])."""
+
+    run_id: str
+    wall_time: float
+
+
+@dataclass(frozen=True)
+class Progress:
+    """How far the run is (0-1) and what it is doing."""
+
+    run_id: str
+    fraction: float
+    message: str
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Newest signal samples, decimated for the stream: named 1-D channels of equal length."""
+
+    run_id: str
+    channels: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Event:
+    """A limit episode the run hit (``{"time_s", "kind", "message"}``)."""
+
+    run_id: str
+    event: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Finished:
+    """The run's outcome; always the last message of a job."""
+
+    run_id: str
+    result: JobResult
+
+
+#: What a worker sends its server, in this order per job: Started, then Progress / Samples / Event, then Finished.
+WorkerMessage = Started | Progress | Samples | Event | Finished
+
+
 @dataclass
 class JobResult:
     run_id: str
@@ -56,6 +102,8 @@ class JobResult:
     events: list[dict[str, Any]] = field(default_factory=list)
     models: list[dict[str, Any]] = field(default_factory=list)
     signals_file: str | None = None
+    signals_sha256: str | None = None
+    signals_bytes: int = 0
     n_samples: int = 0
     sim_duration_s: float = 0.0
 
@@ -72,10 +120,31 @@ def _batch_config(doc: dict[str, Any], max_duration_s: float) -> AnyRunConfig:
     return config
 
 
-def init_worker(queue: Any, cancel_flags: Any, do_warm_up: bool) -> None:
-    """Pool initializer: keep the shared handles, then warm up."""
+def _exit_with_parent(parent_pid: int) -> None:
+    """Watchdog thread: end this worker at once when the server process is gone (even after ``kill -9``)."""
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent_pid:
+            os._exit(0)
+
+
+def init_worker(queue: Any, cancel_flags: Any, do_warm_up: bool, nice: int = 0) -> None:
+    """Pool initializer: lower the CPU priority, watch the server, keep the shared handles, then warm up.
+
+    The workers run at ``nice`` above the server, so the API's threads win the CPU whenever they
+    have work (reading the history stays fast while jobs run).  A server killed with SIGKILL cannot
+    stop its workers, and an idle worker blocks on the call queue, which other workers keep open;
+    the watchdog thread notices the new parent (init or a subreaper) and exits.
+    """
     global _queue, _cancel, _parent_pid
     _queue, _cancel, _parent_pid = queue, cancel_flags, os.getppid()
+    # Ctrl+C or a SIGTERM to the process group stops the server, which stops its jobs (stored as
+    # a shutdown) and then its pool; a worker ended by the same signal would fail its job instead.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if nice:
+        os.nice(nice)
+    threading.Thread(target=_exit_with_parent, args=(_parent_pid,), name="parent-watchdog", daemon=True).start()
     if do_warm_up:
         warm_up()
 
@@ -92,14 +161,14 @@ def run_job(spec: JobSpec) -> str:
     except Exception as exc:  # report any failure with its reason rather than losing it
         traceback.print_exc()
         result = JobResult(spec.run_id, "failed", f"{type(exc).__name__}: {exc}")
-    _queue.put(("result", spec.run_id, result))
+    _queue.put(Finished(spec.run_id, result))
     return result.status
 
 
 def _run(spec: JobSpec) -> JobResult:
     config = _batch_config(spec.config, spec.max_duration_s)
     t_start = time.monotonic()
-    _queue.put(("started", spec.run_id, time.time()))
+    _queue.put(Started(spec.run_id, time.time()))
     why: dict[str, str] = {}
     pending: list[dict[str, np.ndarray]] = []
     state = {"last_ship": t_start, "last_progress": 0.0}
@@ -123,7 +192,7 @@ def _run(spec: JobSpec) -> JobResult:
             names = pending[0].keys()
             block = {n: np.concatenate([b[n] for b in pending]) for n in names}
             pending.clear()
-            _queue.put(("samples", spec.run_id, block))
+            _queue.put(Samples(spec.run_id, block))
             state["last_ship"] = now
 
     def on_chunk(channels: dict[str, np.ndarray]) -> None:
@@ -132,7 +201,7 @@ def _run(spec: JobSpec) -> JobResult:
             return
         if "flags" in channels:
             for e in flag_events.feed(t, channels["flags"]):
-                _queue.put(("event", spec.run_id, jsonable(e)))
+                _queue.put(Event(spec.run_id, jsonable(e)))
         pending.append(rate_decimate(channels, spec.stream_rate_hz))
         ship()
         if spec.max_realtime_factor > 0:
@@ -145,7 +214,7 @@ def _run(spec: JobSpec) -> JobResult:
         now = time.monotonic()
         if now - state["last_progress"] >= 0.2 or fraction >= 1.0:
             state["last_progress"] = now
-            _queue.put(("progress", spec.run_id, float(fraction), message))
+            _queue.put(Progress(spec.run_id, float(fraction), message))
 
     outcome = execute(config, on_chunk=on_chunk, on_progress=on_progress, should_cancel=should_cancel)
     ship(force=True)
@@ -154,10 +223,15 @@ def _run(spec: JobSpec) -> JobResult:
         status, reason = "failed", why["timeout"]
     elif status == "cancelled" and "reason" in why:
         reason = f"{why['reason']} ({reason})" if reason else why["reason"]
-    signals_file = None
+    signals_file = signals_sha256 = None
+    signals_bytes = 0
     n = len(outcome.channels.get("time_s", ()))
-    if n:
+    # orphaned (the server died): nobody will store the run, which the next start marks interrupted,
+    # and the group's SIGKILL could cut the write short, so nothing is written
+    if n and os.getppid() == _parent_pid:
         signals_file = write_signals(Path(spec.signals_dir), spec.run_id, outcome.channels)
+        signals_sha256 = file_sha256(Path(spec.signals_dir) / signals_file)
+        signals_bytes = (Path(spec.signals_dir) / signals_file).stat().st_size
     t = outcome.channels.get("time_s")
     return JobResult(
         run_id=spec.run_id,
@@ -167,6 +241,8 @@ def _run(spec: JobSpec) -> JobResult:
         events=[jsonable(dict(e)) for e in outcome.events],
         models=[jsonable(dict(m)) for m in outcome.models],
         signals_file=signals_file,
+        signals_sha256=signals_sha256,
+        signals_bytes=signals_bytes,
         n_samples=n,
         sim_duration_s=float(t[-1] + (t[1] - t[0])) if t is not None and n > 1 else 0.0,
     )

@@ -21,17 +21,26 @@ far above the control rate are dropped as negligible.  The Q filter
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from scipy import signal
 
+from engine_core.control.pid import PIDGains
 from engine_core.errors import ConfigError, NonMinimumPhaseError
 from engine_core.plant.params import ShaftParams
 
-#: Zeros faster than this [rad/s] are treated as negligible (beyond the 1 kHz control rate).
-NEGLIGIBLE_ZERO_RAD_S = 1e4
+#: Sample time of the bench's control loop [s] (1 kHz).
+CONTROL_DT_S = 1e-3
+#: Zeros faster than the control loop's Nyquist frequency, pi / CONTROL_DT_S = 3142 rad/s, are
+#: dropped: the 1 kHz observer cannot represent them (Tustin folds them onto z = -1).
+NEGLIGIBLE_ZERO_RAD_S = np.pi / CONTROL_DT_S
+#: A slow pole-zero pair is cancelled when both lie below this fraction of the PID's integral
+#: corner ki/kp: a decade below it the integral action has 10x the proportional gain and
+#: removes the pair's slow gain error long before the observer's inverse would.
+SLOW_PAIR_CORNER_FRACTION = 0.1
 
 
 class DiscreteFilter:
@@ -75,6 +84,8 @@ class ObserverDesign:
     measurement_filter: tuple[np.ndarray, np.ndarray]  # on load torque (measured) or speed rad/s (unmeasured)
     dropped_zeros: tuple[complex, ...]
     delay_s: float = 0.0
+    model_order: tuple[int, int] = (0, 0)  # (poles, zeros) of G_idsm as used, after the simplification
+    identified_order: tuple[int, int] = (0, 0)  # (poles, zeros) of the identified G_idsm
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary of the design."""
@@ -85,33 +96,40 @@ class ObserverDesign:
             "required_order": self.required_order,
             "dropped_zeros": [[z.real, z.imag] for z in self.dropped_zeros],
             "delay_s": self.delay_s,
+            "model_order": {"poles": self.model_order[0], "zeros": self.model_order[1]},
+            "identified_order": {"poles": self.identified_order[0], "zeros": self.identified_order[1]},
         }
 
 
-#: Pole-zero pairs both slower than this [rad/s] are cancelled in G_idsm (see _model_polys).
-SLOW_PAIR_RAD_S = 1.0
+def slow_pair_rad_s(gains: PIDGains) -> float:
+    """The slow-pair threshold [rad/s] of a point from its PID (``SLOW_PAIR_CORNER_FRACTION * ki/kp``)."""
+    kp, ki = gains.kp_deg_per_rpm, gains.ki_deg_per_rpm_s
+    return SLOW_PAIR_CORNER_FRACTION * ki / kp if kp > 0.0 else 0.0
 
 
-def _model_polys(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[complex, ...]]:
+def _model_polys(num: np.ndarray, den: np.ndarray, slow_pair: float = 0.0) -> tuple[np.ndarray, np.ndarray, tuple[complex, ...]]:
     """Minimum-phase check and simplification of ``G_idsm = num/den``.
 
     Zeros beyond :data:`NEGLIGIBLE_ZERO_RAD_S` are dropped (DC gain kept).  A real zero
-    and a real pole both slower than :data:`SLOW_PAIR_RAD_S` are cancelled (leading
-    coefficients kept): a 3-pole/1-zero fit spends such a pair on the slow boost drift,
-    and its near-cancellation would put a huge, slow gain error into the inverse, which the
-    PID's integral action handles better anyway.
+    and a real pole both slower than ``slow_pair`` [rad/s] (:func:`slow_pair_rad_s`) are
+    cancelled (leading coefficients kept): a 3-pole/1-zero fit spends such a pair on the
+    slow boost drift, and its near-cancellation would put a huge, slow gain error into the
+    inverse, which the PID's integral action handles better anyway.  What was dropped is
+    reported in :class:`ObserverDesign` (``dropped_zeros``, ``model_order``).
     """
     num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
     zeros = list(np.roots(num)) if len(num) > 1 else []
     bad = [z for z in zeros if z.real >= 0.0]
     if bad:
-        raise NonMinimumPhaseError(f"G_idsm has a non-minimum-phase zero at s = {bad[0]:.4g} rad/s; the observer needs a minimum-phase model")
+        raise NonMinimumPhaseError(
+            f"G_idsm has a non-minimum-phase zero at s = {bad[0]:.4g} rad/s; the observer needs a minimum-phase model"
+        )
     poles = list(np.roots(den))
     dropped = [complex(z) for z in zeros if abs(z) > NEGLIGIBLE_ZERO_RAD_S]
     keep = [z for z in zeros if abs(z) <= NEGLIGIBLE_ZERO_RAD_S]
     dc = np.polyval(num, 0.0) / np.polyval(den, 0.0)
-    for z in [z for z in keep if abs(z.imag) < 1e-12 and abs(z) < SLOW_PAIR_RAD_S]:
-        slow = [p for p in poles if abs(p.imag) < 1e-12 and abs(p) < SLOW_PAIR_RAD_S]
+    for z in [z for z in keep if abs(z.imag) < 1e-12 and abs(z) < slow_pair]:
+        slow = [p for p in poles if abs(p.imag) < 1e-12 and abs(p) < slow_pair]
         if slow:
             keep.remove(z)
             poles.remove(slow[0])
@@ -132,14 +150,24 @@ def design_observer(
     q_order: int | None = None,
     shaft: ShaftParams | None = None,
     delay_s: float = 0.0,
+    slow_pair_rad_s: float = 0.0,
 ) -> ObserverDesign:
-    """Build the observer filters for ``G_idsm = num/den e^{-s delay_s}`` (deg -> Nm)."""
-    num, den, dropped = _model_polys(model_num, model_den)
+    """Build the observer filters for ``G_idsm = num/den e^{-s delay_s}`` (deg -> Nm).
+
+    ``slow_pair_rad_s`` is the slow pole-zero cancellation threshold of :func:`_model_polys`
+    (0: none), normally :func:`slow_pair_rad_s` of the point's PID.
+    """
+    num, den, dropped = _model_polys(model_num, model_den, slow_pair_rad_s)
+    id_num = np.trim_zeros(np.atleast_1d(np.asarray(model_num, dtype=float)), "f")
+    identified = (len(np.atleast_1d(model_den)) - 1, max(len(id_num) - 1, 0))
     rel = (len(den) - 1) - (len(num) - 1)
     required = rel + (1 if kind == "unmeasured" else 0)
     order = required if q_order is None else q_order
     if order < required:
-        raise ConfigError("dob.q_order", f"{order} is too low: Q·G_idsm⁻¹{'·G_sys⁻¹' if kind == 'unmeasured' else ''} needs order >= {required} to be proper")
+        raise ConfigError(
+            "dob.q_order",
+            f"{order} is too low: Q·G_idsm⁻¹{'·G_sys⁻¹' if kind == 'unmeasured' else ''} needs order >= {required} to be proper",
+        )
     if not 0.0 < q_cutoff_hz <= 100.0:
         raise ConfigError("dob.q_cutoff_hz", f"{q_cutoff_hz:g} Hz is outside the allowed range (0, 100] Hz")
     tau = 1.0 / (2.0 * np.pi * q_cutoff_hz)
@@ -151,7 +179,18 @@ def design_observer(
     meas_den = np.polymul(q_den, num)
     if len(np.trim_zeros(meas_num, "f")) > len(np.trim_zeros(meas_den, "f")):
         raise ConfigError("dob.q_order", "the filtered inverse is improper")
-    return ObserverDesign(kind, order, q_cutoff_hz, required, (np.array([1.0]), q_den), (meas_num, meas_den), dropped, delay_s)
+    return ObserverDesign(
+        kind,
+        order,
+        q_cutoff_hz,
+        required,
+        (np.array([1.0]), q_den),
+        (meas_num, meas_den),
+        dropped,
+        delay_s,
+        (len(den) - 1, len(num) - 1),
+        identified,
+    )
 
 
 class DisturbanceObserver:
@@ -159,11 +198,17 @@ class DisturbanceObserver:
 
     def __init__(self, design: ObserverDesign, dt_s: float) -> None:
         self.design = design
+        self.dt_s = dt_s
         fs = 1.0 / dt_s
-        self._thr = DiscreteFilter(*signal.bilinear(*design.throttle_filter, fs=fs))
-        self._meas = DiscreteFilter(*signal.bilinear(*design.measurement_filter, fs=fs))
-        self._delay = [0.0] * max(round(design.delay_s / dt_s), 0)
+        self.throttle_discrete = DiscreteFilter(*signal.bilinear(*design.throttle_filter, fs=fs))
+        self.measurement_discrete = DiscreteFilter(*signal.bilinear(*design.measurement_filter, fs=fs))
+        self._delay = [0.0] * self.delay_samples
         self._head = 0
+
+    @property
+    def delay_samples(self) -> int:
+        """The throttle path's dead time in samples of the observer's rate."""
+        return max(round(self.design.delay_s / self.dt_s), 0)
 
     def _delayed(self, x: float) -> float:
         if not self._delay:
@@ -176,27 +221,31 @@ class DisturbanceObserver:
     def step(self, throttle_dev_deg: float, measurement_dev: float) -> float:
         """Throttle compensation [deg] from the applied throttle and speed [rad/s] or load [Nm] deviations."""
         if self.design.kind == "measured":
-            return self._meas.step(measurement_dev)
-        return self._thr.step(self._delayed(throttle_dev_deg)) - self._meas.step(measurement_dev)
+            return self.measurement_discrete.step(measurement_dev)
+        return self.throttle_discrete.step(self._delayed(throttle_dev_deg)) - self.measurement_discrete.step(measurement_dev)
 
 
 def combined_loop_response(
     plant_response: np.ndarray,
     controller_response: np.ndarray,
-    design: ObserverDesign,
+    designs: Sequence[tuple[ObserverDesign, float]],
     omega: np.ndarray,
 ) -> np.ndarray:
-    """Equivalent controller C' with the unmeasurable-load observer, ``L = P C'``.
+    """Equivalent controller C' with unmeasurable-load observers blended by weights, ``L = P C'``.
 
     Notes
     -----
-    ``u = u_c + Q D u - Q P_n^-1 y`` (``D`` the throttle-path delay) gives
-    ``u = (C e - Q P_n^-1 y) / (1 - Q D)``, so with ``r = 0`` the loop is
-    ``P (C + Q P_n^-1) / (1 - Q D)``; ``Q P_n^-1`` is the measurement filter (speed in
-    rad/s) scaled to rpm.
+    ``u = u_c + sum_j w_j (Q_j D_j u - Q_j P_j^-1 y)`` (``D_j`` the throttle-path delay) gives
+    ``u = (C e - sum_j w_j Q_j P_j^-1 y) / (1 - sum_j w_j Q_j D_j)``, so with ``r = 0`` the loop is
+    ``P (C + sum_j w_j Q_j P_j^-1) / (1 - sum_j w_j Q_j D_j)``; ``Q P^-1`` is the measurement
+    filter (speed in rad/s) scaled to rpm.
     """
     s = 1j * omega
-    q = np.polyval(design.throttle_filter[0], s) / np.polyval(design.throttle_filter[1], s)
-    qpinv_rad = np.polyval(design.measurement_filter[0], s) / np.polyval(design.measurement_filter[1], s)
-    qpinv_rpm = qpinv_rad * np.pi / 30.0
-    return (controller_response + qpinv_rpm) / (1.0 - q * np.exp(-s * design.delay_s))
+    num = np.asarray(controller_response, dtype=complex).copy()
+    den = np.ones_like(num)
+    for design, w in designs:
+        q = np.polyval(design.throttle_filter[0], s) / np.polyval(design.throttle_filter[1], s)
+        qpinv_rad = np.polyval(design.measurement_filter[0], s) / np.polyval(design.measurement_filter[1], s)
+        num += w * qpinv_rad * np.pi / 30.0
+        den -= w * q * np.exp(-s * design.delay_s)
+    return num / den

@@ -31,25 +31,39 @@ class GainSchedule:
         if any(b <= a for a, b in zip(self.throttle_deg, self.throttle_deg[1:], strict=False)):
             raise ConfigError("schedule.throttle_deg", "scheduling throttles must increase strictly")
 
-    def weights(self, throttle_deg: float) -> list[float]:
-        """Interpolation weights of the scheduling points at ``throttle_deg`` (sum to 1)."""
+    def segment(self, throttle_deg: float) -> tuple[int, float]:
+        """The table segment ``j`` and fraction ``f`` at ``throttle_deg``: weight ``1 - f`` on point j, ``f`` on j + 1."""
         x = self.throttle_deg
         n = len(x)
         if n == 1:
-            return [1.0]
+            return 0, 0.0
         t = min(max(throttle_deg, x[0]), x[-1]) if self.rule == "clamp" else throttle_deg
         j = min(max(bisect.bisect_left(x, t) - 1, 0), n - 2)
-        f = (t - x[j]) / (x[j + 1] - x[j])
-        w = [0.0] * n
+        return j, (t - x[j]) / (x[j + 1] - x[j])
+
+    def weights(self, throttle_deg: float) -> list[float]:
+        """Interpolation weights of the scheduling points at ``throttle_deg`` (sum to 1)."""
+        if len(self.throttle_deg) == 1:
+            return [1.0]
+        j, f = self.segment(throttle_deg)
+        w = [0.0] * len(self.throttle_deg)
         w[j], w[j + 1] = 1.0 - f, f
         return w
 
     def gains_at(self, throttle_deg: float) -> PIDGains:
-        """Interpolated gains at ``throttle_deg`` under the schedule's rule (each floored at 0)."""
-        w = self.weights(throttle_deg)
-        g = self.gains
-        kp = sum(wi * gi.kp_deg_per_rpm for wi, gi in zip(w, g, strict=True))
-        ki = sum(wi * gi.ki_deg_per_rpm_s for wi, gi in zip(w, g, strict=True))
-        kd = sum(wi * gi.kd_deg_s_per_rpm for wi, gi in zip(w, g, strict=True))
-        tf = sum(wi * gi.derivative_filter_s for wi, gi in zip(w, g, strict=True))
-        return PIDGains(max(kp, 0.0), max(ki, 0.0), max(kd, 0.0), max(tf, 1e-4))
+        """Interpolated gains at ``throttle_deg`` under the schedule's rule (each floored at 0).
+
+        Two points at most carry weight, so only they are blended (this runs at 1 kHz).
+        """
+        j, f = self.segment(throttle_deg)
+        a = self.gains[j]
+        if f == 0.0:
+            return a
+        b = self.gains[j + 1]
+        g = 1.0 - f
+        return PIDGains(
+            max(g * a.kp_deg_per_rpm + f * b.kp_deg_per_rpm, 0.0),
+            max(g * a.ki_deg_per_rpm_s + f * b.ki_deg_per_rpm_s, 0.0),
+            max(g * a.kd_deg_s_per_rpm + f * b.kd_deg_s_per_rpm, 0.0),
+            max(g * a.derivative_filter_s + f * b.derivative_filter_s, 1e-4),
+        )

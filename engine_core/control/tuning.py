@@ -16,9 +16,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine_core.control.loop import LoopReport, SpeedLoopPlant, analyse_pid, closed_loop_poles
+from engine_core.control.loop import LoopPlant, LoopReport, analyse_pid, closed_loop_poles
 from engine_core.control.pid import PIDGains
 from engine_core.errors import ConfigError
+
+#: Derivative filter ``Tf = Td / N`` with the textbook N = 10 (Åström & Hägglund): the
+#: derivative acts up to a decade above 1/Td and its high-frequency gain is capped at N kp.
+DERIVATIVE_FILTER_N = 10.0
+#: Floor of Tf [s]: two periods of the 1 kHz control loop, below which the filter is not resolved.
+MIN_DERIVATIVE_FILTER_S = 2e-3
+#: Gain grid relative to the plant's gain at crossover, ``kp |P| in [1e-3, 3]`` and
+#: ``kd |P| in [1e-3, 0.3] s``: a loop gain of 3 at the crossover band is already far past
+#: Ms = 4, the largest bound allowed, so the optimum always lies inside.
+KP_SPAN = (1e-3, 3.0)
+KD_SPAN_S = (1e-3, 0.3)
+#: Candidates re-checked on the fine grid, best first; the first stable one that meets the
+#: bound wins (the coarse grid's ranking is right to within a few candidates).
+N_CANDIDATES = 60
+
+
+#: Points of the fine grid the winner's Ms is checked and reported on.
+FINE_GRID_POINTS = 4000
+
+
+def fine_grid(plant: LoopPlant) -> np.ndarray:
+    """The fine analysis grid [rad/s] tuned loops are reported on (hand-set gains use it too, for equal figures)."""
+    omega = plant.grid()
+    return np.geomspace(omega[0], omega[-1], FINE_GRID_POINTS)
 
 
 @dataclass(frozen=True)
@@ -46,7 +70,7 @@ def _max_ki(p: np.ndarray, omega: np.ndarray, kp: np.ndarray, kd: np.ndarray, tf
 
 
 def tune_pid(
-    plant: SpeedLoopPlant,
+    plant: LoopPlant,
     *,
     ms_max: float = 1.5,
     derivative: bool = True,
@@ -59,19 +83,19 @@ def tune_pid(
     p = plant.response(omega)
     # Scale the grid by the plant's gain where the loop will cross over (~1-30 rad/s).
     p_mid = float(np.median(np.abs(p[(omega > 1.0) & (omega < 30.0)])))
-    kp_axis = np.geomspace(1e-3, 3.0, n_grid) / p_mid
-    kd_axis = np.concatenate(([0.0], np.geomspace(1e-3, 0.3, n_grid // 2) / p_mid)) if derivative else np.array([0.0])
+    kp_axis = np.geomspace(*KP_SPAN, n_grid) / p_mid
+    kd_axis = np.concatenate(([0.0], np.geomspace(*KD_SPAN_S, n_grid // 2) / p_mid)) if derivative else np.array([0.0])
     kp, kd = (x.ravel() for x in np.meshgrid(kp_axis, kd_axis))
-    tf_s = np.maximum(0.1 * kd / np.maximum(kp, 1e-12), 2e-3)
+    tf_s = np.maximum(kd / np.maximum(kp, 1e-12) / DERIVATIVE_FILTER_N, MIN_DERIVATIVE_FILTER_S)
     r = 1.0 / ms_max
     ki_all = _max_ki(p, omega, kp, kd, tf_s, r)
     order = np.argsort(-ki_all)
-    fine = np.geomspace(omega[0], omega[-1], 4000)
+    fine = fine_grid(plant)
     p_fine = plant.response(fine)
-    for j in order[:60]:
+    for j in order[:N_CANDIDATES]:
         if ki_all[j] <= 0.0:
             break
-        ki = float(_max_ki(p_fine, fine, kp[j:j + 1], kd[j:j + 1], tf_s[j:j + 1], r)[0]) * 0.999
+        ki = float(_max_ki(p_fine, fine, kp[j : j + 1], kd[j : j + 1], tf_s[j : j + 1], r)[0]) * 0.999
         if not np.isfinite(ki) or ki <= 0.0:
             continue
         gains = PIDGains(float(kp[j]), ki, float(kd[j]), float(tf_s[j]))

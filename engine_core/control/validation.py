@@ -2,9 +2,15 @@
 
 The dyno holds the speed; a torque PI drives the throttle from the torque error.  The
 loop runs once with the engine (the bench at 1 kHz) and once with each identified model
-in its place (at the model's rate, in absolute units through the model's operating
-point).  Each loop starts at the operating point and settles to the first reference
-during a pre-roll that the RMSE (Eq. 21) leaves out.
+in its place (in absolute units through the model's operating point).  In both loops the
+PI runs at the model's rate on the torque of the previous control sample, its command
+held between samples, so the loops differ only by the plant.  Each loop starts at the
+operating point and settles to the first reference during a pre-roll that the RMSE
+(Eq. 21) leaves out.
+
+The PI is tuned on the SS model by the cruise PIDs' rule (largest ki under
+``Ms <= ms_max``, :func:`~engine_core.control.tuning.tune_pid`) unless the config gives both
+gains.
 """
 
 from __future__ import annotations
@@ -18,6 +24,9 @@ from typing import Any
 import numpy as np
 
 from engine_core.config import BenchConfig, ConstantThrottle, DynoConfig, InitialConfig, ValidationConfig
+from engine_core.control.loop import TorqueLoopPlant
+from engine_core.control.tuning import tune_pid
+from engine_core.errors import ConfigError
 from engine_core.identification.base import IdentifiedModel
 from engine_core.plant import layout as L
 from engine_core.simulation import simulate_bench
@@ -31,25 +40,66 @@ SEQUENCES: dict[str, tuple[tuple[float, float], ...]] = {
 }
 
 
+#: Oscillation test of a model loop in the second half of each held reference: its swing must
+#: exceed all three of an absolute floor (twice the 0.25 Nm torque resolution of the
+#: paper's smallest step, 63 -> 64 Nm), 5 % of the reference and 3x the engine loop's own swing.
+OSC_FLOOR_NM = 0.5
+OSC_RELATIVE = 0.05
+OSC_ENGINE_FACTOR = 3.0
+#: Throttle range of the torque PI [deg]: the plate's full travel in the engine map.
+THROTTLE_MAX_DEG = 74.0
+
+
 @dataclass(frozen=True)
 class TorquePI:
-    """Throttle = u0 + kp e + ki integral(e), e = T_ref - T [Nm], clamped to 0-74 deg."""
+    """Throttle = u0 + kp e + ki integral(e), e = T_ref - T [Nm], clamped to 0-74 deg.
+
+    ``ms`` is the loop's sensitivity peak on the model it was tuned on (None if hand-set).
+    """
 
     kp_deg_per_nm: float
     ki_deg_per_nm_s: float
+    source: str = "tuned"
+    ms: float | None = None
+    ms_max: float | None = None
 
 
-class _PIState:
+def tune_torque_pi(model: IdentifiedModel, ms_max: float) -> TorquePI:
+    """The torque PI tuned on ``model`` (a linear model with ``to_control()``) for ``Ms <= ms_max``."""
+    res = tune_pid(TorqueLoopPlant(model.to_control()), ms_max=ms_max, derivative=False)  # type: ignore[attr-defined]
+    # PIDGains names its units for the speed loop; here the error is in Nm.
+    return TorquePI(res.gains.kp_deg_per_rpm, res.gains.ki_deg_per_rpm_s, "tuned", res.report.ms, ms_max)
+
+
+def torque_pi_for(cfg: ValidationConfig, models: dict[str, IdentifiedModel]) -> TorquePI:
+    """The config's hand-set PI, or one tuned on the SS model."""
+    if cfg.kp_deg_per_nm is not None and cfg.ki_deg_per_nm_s is not None:
+        return TorquePI(cfg.kp_deg_per_nm, cfg.ki_deg_per_nm_s, "hand-set")
+    if "ss" not in models:
+        raise ConfigError(
+            "kp_deg_per_nm",
+            "the torque PI is tuned on the SS model: validate an SS model too, or give kp_deg_per_nm and ki_deg_per_nm_s",
+        )
+    return tune_torque_pi(models["ss"], cfg.ms_max)
+
+
+class TorquePIState:
+    """The torque PI running at ``dt_s`` from the throttle ``u0`` [deg] (integral 0: a bumpless start).
+
+    Anti-windup by conditional integration: the integral stops while the command is clamped.
+    """
+
     def __init__(self, pi: TorquePI, u0: float, dt_s: float) -> None:
         self.pi, self.u0, self.dt = pi, u0, dt_s
         self.integral = 0.0
 
     def step(self, error_nm: float) -> float:
+        """Throttle [deg] for the torque error ``error_nm`` = reference - measured [Nm]."""
         cand = self.integral + error_nm * self.dt
         u = self.u0 + self.pi.kp_deg_per_nm * error_nm + self.pi.ki_deg_per_nm_s * cand
-        if 0.0 <= u <= 74.0:
+        if 0.0 <= u <= THROTTLE_MAX_DEG:
             self.integral = cand
-        return min(max(u, 0.0), 74.0)
+        return min(max(u, 0.0), THROTTLE_MAX_DEG)
 
 
 def reference_signal(points: tuple[tuple[float, float], ...], time_s: np.ndarray) -> np.ndarray:
@@ -60,29 +110,53 @@ def reference_signal(points: tuple[tuple[float, float], ...], time_s: np.ndarray
     return ref
 
 
-def engine_loop(cfg: ValidationConfig, pi: TorquePI, u0: float, points: tuple[tuple[float, float], ...], seed: int) -> dict[str, np.ndarray]:
-    """The torque loop with the engine itself (bench, dyno holding the speed, 1 kHz)."""
+def engine_loop(
+    cfg: ValidationConfig, pi: TorquePI, u0: float, points: tuple[tuple[float, float], ...], seed: int, control_dt_s: float = 1e-3
+) -> dict[str, np.ndarray]:
+    """The torque loop with the engine itself (bench at 1 kHz, dyno holding the speed).
+
+    The PI runs every ``control_dt_s`` (the model's rate) on the torque sampled one control
+    period earlier and holds its command in between, exactly as :func:`model_loop` does.
+    """
     duration = PRE_ROLL_S + points[-1][0]
     t = np.arange(round(duration * 1000)) * 1e-3
     ref = reference_signal(points, t)
-    state = _PIState(pi, u0, 1e-3)
+    step = max(round(control_dt_s / 1e-3), 1)
+    state = TorquePIState(pi, u0, step * 1e-3)
+    torque_log = np.full(len(t), np.nan)
+    held = [u0]
 
     def controller(time_s: float, previous: np.ndarray) -> float:
         k = round(time_s * 1000)
-        torque = ref[0] if math.isnan(previous[L.O_TIME]) else float(previous[L.O_TORQUE])
-        return state.step(ref[min(k, len(ref) - 1)] - torque) if not math.isnan(previous[L.O_TIME]) else u0
+        if not math.isnan(previous[L.O_TIME]) and k >= 1:
+            torque_log[k - 1] = float(previous[L.O_TORQUE])
+        if k > 0 and k % step == 0:
+            # The torque at the previous control instant, as the model loop's y[k-1].
+            held[0] = state.step(ref[min(k, len(ref) - 1)] - torque_log[k - step])
+        return held[0]
 
     bench = BenchConfig(
-        kind="bench", duration_s=duration, seed=seed, plant=cfg.plant, noise=cfg.noise,
+        kind="bench",
+        duration_s=duration,
+        seed=seed,
+        plant=cfg.plant,
+        noise=cfg.noise,
         initial=InitialConfig(throttle_deg=u0, speed_rpm=cfg.speed_rpm),
-        dyno=DynoConfig(mode="speed", setpoint_rpm=cfg.speed_rpm), throttle=ConstantThrottle(value_deg=u0),
+        dyno=DynoConfig(mode="speed", setpoint_rpm=cfg.speed_rpm),
+        throttle=ConstantThrottle(value_deg=u0),
     )
     res = simulate_bench(bench, controller=controller)
-    return {"time_s": res.channels["time_s"], "torque_nm": res.channels["engine_torque_nm"],
-            "throttle_deg": res.channels["throttle_command_deg"], "reference_nm": ref[: len(res.channels["time_s"])]}
+    return {
+        "time_s": res.channels["time_s"],
+        "torque_nm": res.channels["engine_torque_nm"],
+        "throttle_deg": res.channels["throttle_command_deg"],
+        "reference_nm": ref[: len(res.channels["time_s"])],
+    }
 
 
-def model_loop(model: IdentifiedModel, pi: TorquePI, points: tuple[tuple[float, float], ...]) -> tuple[np.ndarray, np.ndarray, bool]:
+def model_loop(
+    model: IdentifiedModel, pi: TorquePI, points: tuple[tuple[float, float], ...]
+) -> tuple[np.ndarray, np.ndarray, bool]:
     """The torque loop with a model in the engine's place; returns torque, throttle, diverged."""
     dt = model.dt_s
     duration = PRE_ROLL_S + points[-1][0]
@@ -90,7 +164,7 @@ def model_loop(model: IdentifiedModel, pi: TorquePI, points: tuple[tuple[float, 
     t = np.arange(n) * dt
     ref = reference_signal(points, t)
     stepper = model.make_stepper()
-    state = _PIState(pi, model.u_offset, dt)
+    state = TorquePIState(pi, model.u_offset, dt)
     y = np.empty(n)
     u = np.empty(n)
     last = model.y_offset
@@ -106,7 +180,9 @@ def model_loop(model: IdentifiedModel, pi: TorquePI, points: tuple[tuple[float, 
     return y, u, diverged
 
 
-def oscillates(time_s: np.ndarray, torque: np.ndarray, ref: np.ndarray, points: tuple[tuple[float, float], ...], engine_torque: np.ndarray) -> bool:
+def oscillates(
+    time_s: np.ndarray, torque: np.ndarray, ref: np.ndarray, points: tuple[tuple[float, float], ...], engine_torque: np.ndarray
+) -> bool:
     """True if, in the second half of any held reference, the loop swings far more than the engine's."""
     for (t0, v), (t1, _) in itertools.pairwise(points):
         lo, hi = PRE_ROLL_S + t0 + 0.5 * (t1 - t0), PRE_ROLL_S + t1
@@ -114,7 +190,7 @@ def oscillates(time_s: np.ndarray, torque: np.ndarray, ref: np.ndarray, points: 
         if m.sum() < 4:
             continue
         swing, engine_swing = np.ptp(torque[m]), np.ptp(engine_torque[m])
-        if swing > max(0.5, 0.05 * abs(v), 3.0 * engine_swing):
+        if swing > max(OSC_FLOOR_NM, OSC_RELATIVE * abs(v), OSC_ENGINE_FACTOR * engine_swing):
             return True
     return False
 
@@ -125,12 +201,24 @@ def validate_models(
     u0: float,
     *,
     should_cancel: Callable[[], bool] | None = None,
+    validated: list[str] | None = None,
 ) -> dict[str, Any] | None:
     """RMSE of each model's closed loop against the engine's, per sequence, plus overlay signals.
 
-    Returns None when ``should_cancel`` (polled between loops) asks to stop.
+    ``validated`` names the models to run in the loop (default: all; the others, e.g. an SS
+    model identified only to tune the PI on, are not validated).  Returns None when
+    ``should_cancel`` (polled between loops) asks to stop.
     """
-    pi = TorquePI(cfg.kp_deg_per_nm, cfg.ki_deg_per_nm_s)
+    pi = torque_pi_for(cfg, models)
+    models = {k: m for k, m in models.items() if validated is None or k in validated}
+    rates = {round(m.dt_s, 9) for m in models.values()}
+    if len(rates) != 1:
+        raise ConfigError(
+            "models",
+            f"the models run at different rates ({', '.join(f'{r:g}' for r in sorted(rates))} s); "
+            "the loops compare at one control rate",
+        )
+    control_dt = rates.pop()
     sequences: dict[str, tuple[tuple[float, float], ...]] = {name: SEQUENCES[name] for name in cfg.sequences}
     if cfg.user_steps:
         pts = tuple(sorted((float(t), float(v)) for t, v in cfg.user_steps))
@@ -140,7 +228,7 @@ def validate_models(
     for j, (name, pts) in enumerate(sequences.items()):
         if should_cancel is not None and should_cancel():
             return None
-        eng = engine_loop(cfg, pi, u0, pts, cfg.seed + j)
+        eng = engine_loop(cfg, pi, u0, pts, cfg.seed + j, control_dt)
         per: dict[str, Any] = {}
         ov: dict[str, np.ndarray] = {}
         for method, model in models.items():
@@ -162,5 +250,17 @@ def validate_models(
             ov.setdefault("torque_reference_nm", eng["reference_nm"][::step][:n])
         results[name] = per
         overlays[name] = ov
-    return {"rmse": results, "overlays": overlays, "pi": {"kp_deg_per_nm": pi.kp_deg_per_nm, "ki_deg_per_nm_s": pi.ki_deg_per_nm_s},
-            "sequences": {k: [list(p) for p in v] for k, v in sequences.items()}, "pre_roll_s": PRE_ROLL_S}
+    return {
+        "rmse": results,
+        "overlays": overlays,
+        "pi": {
+            "kp_deg_per_nm": pi.kp_deg_per_nm,
+            "ki_deg_per_nm_s": pi.ki_deg_per_nm_s,
+            "source": pi.source,
+            "ms": pi.ms,
+            "ms_max": pi.ms_max,
+            "control_dt_s": control_dt,
+        },
+        "sequences": {k: [list(p) for p in v] for k, v in sequences.items()},
+        "pre_roll_s": PRE_ROLL_S,
+    }

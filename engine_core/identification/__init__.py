@@ -3,8 +3,9 @@
 Array convention: signals are single-channel, time-major; 1-D ``(n_samples,)`` or
 ``(n_samples, 1)`` arrays are accepted and checked on entry. Models work on deviations
 from an operating point (``u_offset``, ``y_offset``) at their own sample time ``dt_s``,
-which after the default decimation (:data:`DEFAULT_DECIMATE_TO_HZ` = 200 Hz) is coarser
-than the record's.
+which is the record's unless a decimation is asked for (``decimate_to_hz``; the default
+:data:`DEFAULT_DECIMATE_TO_HZ` = None keeps the rate, and any change is reported in
+``FitReport.rate_change``).
 
 Methods of :func:`identify`: ``"ss"`` (N4SID + simulation-error refinement, paper
 Eq. 19), ``"narx"`` (nonlinear ARX, paper Eq. 20), ``"hw"`` (Hammerstein-Wiener),

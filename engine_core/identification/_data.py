@@ -14,8 +14,9 @@ import scipy.signal
 
 from engine_core.errors import ConfigError, DataError, SignalShapeError
 
-#: Default sample rate after decimation, Hz (see :func:`decimation_factor`).
-DEFAULT_DECIMATE_TO_HZ = 200.0
+#: Default target rate of :func:`~engine_core.identification.identify`: None keeps the record's
+#: own rate (decimation is asked for explicitly and reported in ``FitReport.rate_change``).
+DEFAULT_DECIMATE_TO_HZ: float | None = None
 
 #: Relative standard deviation below which a signal counts as constant.
 _CONSTANT_RTOL = 1e-10
@@ -31,15 +32,12 @@ def as_channel(x: object, name: str) -> np.ndarray:
         arr = arr[:, 0]
     if arr.ndim != 1:
         raise SignalShapeError(
-            f"{name}: expected shape (n_samples,) or (n_samples, 1) (single channel, "
-            f"time-major), got {arr.shape}"
+            f"{name}: expected shape (n_samples,) or (n_samples, 1) (single channel, time-major), got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         first = int(np.flatnonzero(~np.isfinite(arr))[0])
-        raise SignalShapeError(
-            f"{name}: {bad} non-finite value(s) (NaN or inf), first at sample {first}"
-        )
+        raise SignalShapeError(f"{name}: {bad} non-finite value(s) (NaN or inf), first at sample {first}")
     return arr
 
 
@@ -56,10 +54,7 @@ def check_pair(u: object, y: object, *, u_name: str = "u", y_name: str = "y") ->
         raise DataError(f"{u_name}: at least 2 samples required, got {u_arr.shape[0]}")
     scale = max(float(np.max(np.abs(u_arr))), 1.0)
     if float(np.std(u_arr)) <= _CONSTANT_RTOL * scale:
-        raise DataError(
-            f"{u_name} is constant (std {float(np.std(u_arr)):.3g}): the input does not "
-            "excite the system"
-        )
+        raise DataError(f"{u_name} is constant (std {float(np.std(u_arr)):.3g}): the input does not excite the system")
     return u_arr, y_arr
 
 
@@ -77,10 +72,7 @@ def check_dt(dt_s: object) -> float:
 def check_min_samples(n_samples: int, n_required: int, what: str) -> None:
     """Raise :class:`DataError` when the record is too short for the model orders."""
     if n_samples < n_required:
-        raise DataError(
-            f"too few samples for {what}: need at least {n_required} (after decimation), "
-            f"got {n_samples}"
-        )
+        raise DataError(f"too few samples for {what}: need at least {n_required} (after decimation), got {n_samples}")
 
 
 def decimation_factor(dt_s: float, decimate_to_hz: float | None) -> int:
@@ -151,7 +143,5 @@ def prepare(u: object, y: object, dt_s: object, decimate_to_hz: float | None, *,
     u_arr, y_arr = check_pair(u, y, u_name="u" + suffix, y_name="y" + suffix)
     factor = decimation_factor(dt, decimate_to_hz)
     if factor > 1 and u_arr.shape[0] < 4 * factor:
-        raise DataError(
-            f"record of {u_arr.shape[0]} samples too short to decimate by {factor}"
-        )
+        raise DataError(f"record of {u_arr.shape[0]} samples too short to decimate by {factor}")
     return Record(u=decimate(u_arr, factor), y=decimate(y_arr, factor), dt_s=dt * factor, factor=factor)

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 import scipy.signal
+
+from engine_core.identification._lm import levenberg_marquardt
+from engine_core.identification._oe import decay_length
 
 
 def ss_to_tf(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,14 +63,19 @@ def free_response(a_mat: np.ndarray, c_mat: np.ndarray, den: np.ndarray, x0: np.
     for k in range(n):
         head[k] = float(c_mat[0] @ x)
         x = a_mat @ x
-    seed = np.zeros(n_samples)
+    length = max(decay_length(den, n_samples), min(n, n_samples))
+    seed = np.zeros(length)
     m = min(n, n_samples)
     # seed[k] = sum_j den[j] head[k-j] makes lfilter([1], den, seed) reproduce head exactly.
     seed[:m] = np.convolve(den, head)[:m]
-    return np.asarray(scipy.signal.lfilter([1.0], den, seed))
+    out = np.zeros(n_samples)
+    out[:length] = scipy.signal.lfilter([1.0], den, seed)  # zero after it decays (no subnormal floats)
+    return out
 
 
-def simulate(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+def simulate(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, x0: np.ndarray | None = None
+) -> np.ndarray:
     """Free-run output for input ``u`` (shape (n_samples,)) from state ``x0`` (default 0)."""
     num, den = ss_to_tf(a_mat, b_mat, c_mat, d_mat)
     y = np.asarray(scipy.signal.lfilter(num, den, u))
@@ -77,7 +84,9 @@ def simulate(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.
     return y
 
 
-def state_from_past_outputs(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, y_past: np.ndarray, u_hold: float) -> np.ndarray:
+def state_from_past_outputs(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, y_past: np.ndarray, u_hold: float
+) -> np.ndarray:
     """State at t = 0 that reproduces past outputs ``y_past`` (most recent last).
 
     The input before t = 0 is taken as held at ``u_hold``; the earliest state of the window
@@ -98,7 +107,9 @@ def state_from_past_outputs(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndar
     return np.asarray(a_pow @ xs + x_forced)
 
 
-def initial_state(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, y_init: float | np.ndarray | None) -> np.ndarray | None:
+def initial_state(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, y_init: float | np.ndarray | None
+) -> np.ndarray | None:
     """State for ``simulate(u, y_init=...)``: None (rest) or from past outputs."""
     if y_init is None:
         return None
@@ -109,7 +120,16 @@ def initial_state(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat
     return state_from_past_outputs(a_mat, b_mat, c_mat, d_mat, y_past, float(u[0]))
 
 
-def predictor_outputs(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, k_gain: np.ndarray, u: np.ndarray, y: np.ndarray, horizon: int) -> np.ndarray:
+def predictor_outputs(
+    a_mat: np.ndarray,
+    b_mat: np.ndarray,
+    c_mat: np.ndarray,
+    d_mat: np.ndarray,
+    k_gain: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    horizon: int,
+) -> np.ndarray:
     """k-step-ahead prediction :math:`\\hat y(t|t-k)` with the observer gain ``k_gain``.
 
     The one-step predictor runs :math:`\\hat x(t+1) = (A-KC)\\hat x + (B-KD)u + K y`; the
@@ -138,28 +158,67 @@ def predictor_outputs(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d
     return np.asarray(x_cur @ c_mat[0] + float(d_mat[0, 0]) * u)
 
 
-def fit_observer_gain(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+def fit_observer_gain(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, u: np.ndarray, y: np.ndarray
+) -> np.ndarray:
     """Observer gain K (shape (n, 1)) minimising the one-step prediction error.
 
-    A, B, C, D stay fixed; only K is fitted (n parameters, few evaluations). A K that makes
-    ``A - K C`` unstable is rejected by a large residual.
+    A, B, C, D stay fixed; only K is fitted. The prediction error is the simulation residual
+    :math:`v = y - G u` through the inverse noise model,
+
+    .. math::
+
+        e = H^{-1} v, \\qquad H(z) = 1 + C (zI - A)^{-1} K = \\frac{\\det(zI - A + KC)}{\\det(zI - A)},
+
+    and the numerator :math:`a(z) + c(z)` is affine in K (the matrix determinant lemma), so K
+    is fitted as the n coefficients of :math:`c` with an analytic Jacobian
+    (:math:`\\partial e / \\partial c_k = -q^{-k} e / (a + c)`): one ``lfilter`` per
+    evaluation and two per step, on the p-by-p normal equations
+    (:mod:`~engine_core.identification._lm`). ``A - K C`` stays stable (a step that leaves
+    the unit disc is rejected); K = 0 is kept when nothing is better.
     """
     n = a_mat.shape[0]
     if n == 0:
         return np.zeros((0, 1))
     scale = float(np.std(y)) or 1.0
+    v = (y - simulate(a_mat, b_mat, c_mat, d_mat, u)) / scale
+    den = np.real(np.poly(a_mat))
+    # column i: the c(z) coefficients of K = e_i, c = det(zI - A + e_i C) - det(zI - A)
+    m_mat = np.column_stack([np.real(np.poly(a_mat - np.eye(n)[:, [i]] @ c_mat))[1:] - den[1:] for i in range(n)])
 
-    def resid(kv: np.ndarray) -> np.ndarray:
-        k_gain = kv.reshape(n, 1)
-        if np.max(np.abs(np.linalg.eigvals(a_mat - k_gain @ c_mat))) >= 1.0:
+    def stable(cv: np.ndarray) -> bool:
+        return bool(np.max(np.abs(np.roots(np.concatenate([[1.0], den[1:] + cv])))) < 1.0)
+
+    def resid(cv: np.ndarray) -> np.ndarray:
+        if not stable(cv):
             return np.full(y.shape[0], 1e3)
-        return (y - predictor_outputs(a_mat, b_mat, c_mat, d_mat, k_gain, u, y, 1)) / scale
+        return np.asarray(scipy.signal.lfilter(den, np.concatenate([[1.0], den[1:] + cv]), v))
 
-    sol = scipy.optimize.least_squares(resid, np.zeros(n), method="lm", max_nfev=40 * (n + 1))
-    k_best = sol.x.reshape(n, 1)
-    if float(np.sum(resid(k_best) ** 2)) > float(np.sum(resid(np.zeros(n)) ** 2)):
+    def normal(cv: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        e_f = scipy.signal.lfilter([1.0], np.concatenate([[1.0], den[1:] + cv]), e)
+        jac = np.zeros((y.shape[0], n))
+        for k in range(1, n + 1):
+            jac[k:, k - 1] = -e_f[: y.shape[0] - k]
+        return jac.T @ jac, jac.T @ e
+
+    sol = levenberg_marquardt(resid, normal, np.zeros(n), max_nfev=40)
+    if not np.any(sol.x) or 2.0 * sol.cost >= float(v @ v):
         return np.zeros((n, 1))
-    return np.asarray(k_best)
+    return np.asarray(np.linalg.lstsq(m_mat, sol.x, rcond=None)[0]).reshape(n, 1)
+
+
+def fit_delayed_observer_gain(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, nk: int, u: np.ndarray, y: np.ndarray
+) -> np.ndarray:
+    """Observer gain of :math:`q^{-n_k} G` in the state order ``[x; u(t-1); ..; u(t-n_k)]``.
+
+    The shift-chain states are past inputs, known exactly, so their gain is zero and the
+    gain of ``x`` is that of the delay-free model driven by ``u(t - n_k)``: ``n`` fitted
+    parameters instead of ``n + n_k`` (a 37-sample delay at 1 kHz made the full fit take minutes).
+    """
+    u_shifted = np.concatenate([np.zeros(nk), u[: u.shape[0] - nk]]) if nk else u
+    k_plant = fit_observer_gain(a_mat, b_mat, c_mat, d_mat, u_shifted, y)
+    return np.vstack([k_plant, np.zeros((nk, 1))])
 
 
 def discretise_zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -180,7 +239,9 @@ class LinearStepper:
     :math:`x_{k+1} = A x_k + B u_k` (deviation units, model sample time).
     """
 
-    def __init__(self, a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, x0: np.ndarray | None = None) -> None:
+    def __init__(
+        self, a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, x0: np.ndarray | None = None
+    ) -> None:
         self._a = np.array(a_mat, dtype=float)
         self._b = np.array(b_mat[:, 0], dtype=float)
         self._c = np.array(c_mat[0], dtype=float)

@@ -154,7 +154,5 @@ def prediction_pair(u: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
     u_arr = as_channel(u, "u")
     y_arr = as_channel(y, "y")
     if u_arr.shape != y_arr.shape:
-        raise SignalShapeError(
-            f"u and y must have the same length: u has {u_arr.shape[0]} samples, y has {y_arr.shape[0]}"
-        )
+        raise SignalShapeError(f"u and y must have the same length: u has {u_arr.shape[0]} samples, y has {y_arr.shape[0]}")
     return u_arr, y_arr

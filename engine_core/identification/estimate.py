@@ -10,6 +10,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from engine_core._blas import single_blas_thread
 from engine_core.errors import ConfigError, SignalShapeError
 from engine_core.identification import hammerstein_wiener, n4sid, narx, tf
 from engine_core.identification._data import DEFAULT_DECIMATE_TO_HZ, Record, prepare
@@ -33,6 +34,7 @@ def _options_checked(method: str, options: dict[str, Any]) -> None:
         raise ConfigError(unknown[0], f"unknown option for method {method!r}; accepted: {accepted}")
 
 
+@single_blas_thread  # thousands of small BLAS calls; a busy thread pool made a 1 M-sample dot ~1000x slower
 def identify(
     method: Method,
     *,
@@ -60,11 +62,12 @@ def identify(
         Sample time of the record, s (> 0).
     u_val, y_val : array_like, optional
         Validation record at the same sample time; both or neither.
-    decimate_to_hz : float or None, default 200.0
-        Target model sample rate, Hz. The record (and the validation record) is low-pass
-        filtered without phase (Butterworth, 0.8 x new Nyquist, ``sosfiltfilt``) and
-        decimated by ``floor(1 / (dt_s * decimate_to_hz))``; None keeps the original rate.
-        The model's ``dt_s`` is the decimated sample time.
+    decimate_to_hz : float or None, default None
+        Target model sample rate, Hz; None (the default) keeps the record's rate. Otherwise
+        the record (and the validation record) is low-pass filtered without phase
+        (Butterworth, 0.8 x new Nyquist, ``sosfiltfilt``) and decimated by
+        ``floor(1 / (dt_s * decimate_to_hz))``, the model's ``dt_s`` is the decimated sample
+        time and ``report.rate_change`` says so.
     **options
         Passed to the estimator (see the functions above); unknown names raise
         :class:`~engine_core.errors.ConfigError`.
@@ -125,6 +128,11 @@ def identify(
         warnings.append("free-run simulation diverged on the estimation data (output bounded)")
     if not np.isfinite(fields["fit_percent"]):
         warnings.append("fit % is not finite")
+    if rec.factor > 1:
+        fields["rate_change"] = (
+            f"decimated by {rec.factor} from {1.0 / float(dt_s):.6g} Hz to {1.0 / rec.dt_s:.6g} Hz "
+            "(zero-phase Butterworth anti-alias filter at 0.8 x the new Nyquist frequency)"
+        )
     report = dataclasses.replace(
         prelim,
         **fields,

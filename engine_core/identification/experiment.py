@@ -71,7 +71,8 @@ def default_amplitude_deg(config: IdentificationConfig) -> float:
     return float(np.clip(TARGET_TORQUE_SWING_NM / gain, 0.3, 3.0))
 
 
-def _excitation(config: IdentificationConfig, kind: str, t: np.ndarray, amplitude: float) -> np.ndarray:
+def excitation_signal(config: IdentificationConfig, kind: str, t: np.ndarray, amplitude: float) -> np.ndarray:
+    """Throttle excitation [deg] around the operating point of record ``kind`` ("estimation", "chirp" or "steps")."""
     ex = config.excitation
     if kind == "estimation":
         if ex.type == "chirp":
@@ -82,7 +83,13 @@ def _excitation(config: IdentificationConfig, kind: str, t: np.ndarray, amplitud
     if kind == "chirp":  # held out: the same band swept downwards
         return signals.chirp(t, amplitude, ex.end_hz, ex.start_hz, ex.duration_s)
     step = ex.duration_s / 6.0
-    levels = [(step, amplitude), (2 * step, -amplitude), (3 * step, 0.5 * amplitude), (4 * step, -0.5 * amplitude), (5 * step, 0.0)]
+    levels = [
+        (step, amplitude),
+        (2 * step, -amplitude),
+        (3 * step, 0.5 * amplitude),
+        (4 * step, -0.5 * amplitude),
+        (5 * step, 0.0),
+    ]
     return signals.steps(t, 0.0, levels)
 
 
@@ -114,16 +121,19 @@ def run_record(config: IdentificationConfig, kind: str, amplitude: float, lowpas
     settle_time = bench.time_s
     n = round(config.excitation.duration_s / bench.dt_s)
     t = np.arange(n) * bench.dt_s
-    throttle = config.throttle_deg + _excitation(config, kind, t, amplitude)
+    throttle = config.throttle_deg + excitation_signal(config, kind, t, amplitude)
     block, code = bench.advance(throttle, np.ones(n, dtype=np.int64), np.full(n, config.speed_rpm), np.zeros(n))
     if code != L.CODE_OK:
         raise DataError(f"the {kind} record ended early (kernel code {code}): reduce the excitation amplitude")
     blocks.append(block)
     full = np.concatenate(blocks, axis=1)
     channels = {name: full[k] for k, (name, _) in enumerate(L.CHANNELS)}
-    rec = reconstruct_engine_torque(channels["speed_error_rpm"], config.speed_rpm, float(channels["dyno_control_voltage_v"][0]),
-                                    bench.params, lowpass)
-    return Record(kind, channels, full.shape[1] - n, settle_time, rec.torque_filtered_nm, lowpass.apply(channels["engine_torque_nm"]))
+    rec = reconstruct_engine_torque(
+        channels["speed_error_rpm"], config.speed_rpm, float(channels["dyno_control_voltage_v"][0]), bench.params, lowpass
+    )
+    return Record(
+        kind, channels, full.shape[1] - n, settle_time, rec.torque_filtered_nm, lowpass.apply(channels["engine_torque_nm"])
+    )
 
 
 def frequency_response(model: Any, n_points: int = 200) -> dict[str, list[float]] | None:
@@ -167,6 +177,7 @@ def run_identification(
         (fit %, reconstruction error, settle time, amplitude, timings), ``models``
         (``to_dict()`` of each fitted model with its name), and ``cancelled``.
     """
+
     def progress(f: float, msg: str) -> None:
         if on_progress is not None:
             on_progress(f, msg)
@@ -219,8 +230,9 @@ def run_identification(
             options["order"] = config.ss_order
         if options.get("nk") == "auto" and record_delay is not None:
             options["nk"] = record_delay
-        model = identify(method, u=u, y=y, dt_s=1e-3, u_val=first_val[0], y_val=first_val[1],
-                         decimate_to_hz=config.decimate_to_hz, **options).with_offsets(u0, y0)
+        model = identify(
+            method, u=u, y=y, dt_s=1e-3, u_val=first_val[0], y_val=first_val[1], decimate_to_hz=config.decimate_to_hz, **options
+        ).with_offsets(u0, y0)
         if record_delay is None and model.report.input_delay is not None:
             record_delay = int(model.report.input_delay)
         entry: dict[str, Any] = {
@@ -237,8 +249,10 @@ def run_identification(
             first = (records[name].excitation_start - (records[name].channels["time_s"].size - uv.size)) // factor
             y_sim = model.simulate(ud)
             entry[f"fit_percent_{name}"] = fit_percent(yd[first:], y_sim[first:])
-            trace = traces.setdefault(name, {"time_s": np.round(np.arange(len(yd)) * model.dt_s, 4).tolist(),
-                                             "measured_nm": np.round(yd + y0, 4).tolist()})
+            trace = traces.setdefault(
+                name,
+                {"time_s": np.round(np.arange(len(yd)) * model.dt_s, 4).tolist(), "measured_nm": np.round(yd + y0, 4).tolist()},
+            )
             trace[method] = np.round(y_sim + y0, 4).tolist()
         entry["residuals"] = {
             "autocorrelation": list(model.report.residual_autocorrelation),
@@ -254,8 +268,14 @@ def run_identification(
             entry["poles"] = [[float(np.real(p)), float(np.imag(p))] for p in poles]
             entry["minimum_phase"] = bool(getattr(model, "is_minimum_phase", False))
         summary["methods"][method] = entry
-        models.append({"name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm", "method": method, "model": model.to_dict(),
-                       "operating_point": {"throttle_deg": u0, "speed_rpm": config.speed_rpm}})
+        models.append(
+            {
+                "name": f"{method} @ {u0:g} deg / {config.speed_rpm:g} rpm",
+                "method": method,
+                "model": model.to_dict(),
+                "operating_point": {"throttle_deg": u0, "speed_rpm": config.speed_rpm},
+            }
+        )
     summary["held_out_traces"] = traces
     summary["elapsed_s"] = time.perf_counter() - t_start
     channels = dict(est.channels)
@@ -265,7 +285,7 @@ def run_identification(
     for key, y_sim in simulated.items():
         full = np.full(n_all, np.nan)
         m = min(len(y_sim), n_all - start)
-        full[start:start + m] = y_sim[:m]
+        full[start : start + m] = y_sim[:m]
         channels[f"{key}_simulated_nm"] = full
     progress(1.0, "done")
     return {"cancelled": False, "channels": channels, "summary": summary, "models": models}

@@ -8,11 +8,11 @@ Model (paper Section 4.3):
 
     s(t) = f(u(t)), \\qquad w(t) = \\frac{B(q)}{F(q)} s(t), \\qquad \\hat y(t) = g(w(t)),
 
-with :math:`B(q) = q^{-n_k}(b_0 + \\dots + b_{n_b} q^{-n_b})` (``nb`` zeros),
+with :math:`B(q) = q^{-n_k}(b_0 + \\dots + b_{n_b-1} q^{-n_b+1})` (``nb`` coefficients, ``nb - 1`` zeros: MATLAB's ``nlhw`` orders),
 :math:`F(q) = 1 + f_1 q^{-1} + \\dots + f_{n_f} q^{-n_f}` and f, g piecewise linear through
 fixed breakpoints (uniform over the input range and over the initial range of w) with free
 values, extrapolated linearly. The gain ambiguity between f and B/F is removed by fixing
-the static gain of the linear block to one, :math:`B(1) = F(1)` (``b_nb`` is eliminated).
+the static gain of the linear block to one, :math:`B(1) = F(1)` (the last B coefficient is eliminated).
 All parameters are fitted by Levenberg-Marquardt on the simulation error with the exact
 Jacobian,
 
@@ -20,7 +20,7 @@ Jacobian,
 
     \\frac{\\partial \\hat y}{\\partial v^f_i} = g'(w)\\,\\frac{B}{F}\\varphi_i(u), \\quad
     \\frac{\\partial \\hat y}{\\partial f_k} = g'(w)\\Big(-q^{-k}\\frac{w}{F}
-        + q^{-n_k-n_b}\\frac{s}{F}\\Big), \\quad
+        + q^{-n_k-n_b+1}\\frac{s}{F}\\Big), \\quad
     \\frac{\\partial \\hat y}{\\partial v^g_j} = \\varphi_j(w),
 
 where :math:`\\varphi` are the hat functions of the breakpoints. The start is a linear
@@ -36,12 +36,12 @@ from typing import Any
 
 import control
 import numpy as np
-import scipy.optimize
 import scipy.signal
 
 from engine_core.errors import ConfigError
 from engine_core.identification import _linear, _oe
 from engine_core.identification._data import check_min_samples
+from engine_core.identification._lm import levenberg_marquardt
 from engine_core.identification.base import (
     MODEL_CLASSES,
     IdentifiedModel,
@@ -61,19 +61,10 @@ def pwl(x_bp: np.ndarray, v_bp: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, 
     extrapolating), so that ``value = (1 - frac) v[index] + frac v[index + 1]``.
     """
     idx = np.clip(np.searchsorted(x_bp, x, side="right") - 1, 0, x_bp.size - 2)
-    width = x_bp[idx + 1] - x_bp[idx]
-    frac = (x - x_bp[idx]) / width
-    slope = (v_bp[idx + 1] - v_bp[idx]) / width
-    return v_bp[idx] + frac * (v_bp[idx + 1] - v_bp[idx]), slope, idx, frac
-
-
-def _hat_basis(idx: np.ndarray, frac: np.ndarray, n_bp: int) -> np.ndarray:
-    """Dense basis matrix, shape (n_samples, n_bp): d value / d v_bp."""
-    basis = np.zeros((idx.size, n_bp))
-    rows = np.arange(idx.size)
-    basis[rows, idx] = 1.0 - frac
-    basis[rows, idx + 1] += frac
-    return basis
+    widths = np.diff(x_bp)
+    offset = x - x_bp[idx]
+    slope = (np.diff(v_bp) / widths)[idx]
+    return v_bp[idx] + slope * offset, slope, idx, offset / widths[idx]
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -135,6 +126,8 @@ class HammersteinWienerModel(IdentifiedModel):
         """
         u_arr = input_array(u)
         s = self.input_map(u_arr)
+        if y_init is None:  # from rest: the delay as a shift, not as zero taps (3x cheaper)
+            return self.output_map(_oe.delayed_lfilter(self.b, self.f, s))
         x0 = self._initial_block_state(float(u_arr[0]), y_init)
         return self.output_map(_linear.simulate(*self._block(), s, x0))
 
@@ -198,7 +191,18 @@ def _check_int(name: str, value: Any, low: int) -> int:
     return int(value)
 
 
-def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int = 2, nf: int = 2, nk: int | str = 1, n_breakpoints_in: int = 10, n_breakpoints_out: int = 10, max_nfev: int = 100) -> tuple[dict[str, Any], FitReport]:
+def fit_hammerstein_wiener(
+    u: np.ndarray,
+    y: np.ndarray,
+    dt_s: float,
+    *,
+    nb: int = 3,
+    nf: int = 2,
+    nk: int | str = 1,
+    n_breakpoints_in: int = 10,
+    n_breakpoints_out: int = 10,
+    max_nfev: int = 100,
+) -> tuple[dict[str, Any], FitReport]:
     """Hammerstein-Wiener fit by nonlinear least squares on the simulation error.
 
     Parameters
@@ -208,7 +212,9 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
     dt_s : float
         Sample time, s.
     nb, nf, nk : int
-        Zeros, poles and input delay (samples) of the linear block (nb + 1 B coefficients).
+        Orders of the linear block in MATLAB's ``nlhw`` convention: ``nb`` B coefficients
+        (``nb - 1`` zeros; the paper's model is ``nb = 3``), ``nf`` poles, ``nk`` input delay
+        (samples).
         ``nk="auto"`` picks the delay by
         :func:`~engine_core.identification._oe.estimate_delay` (best free-run fit of a
         2nd-order output-error model over 0..0.1 s); the bench experiment uses it.
@@ -223,18 +229,18 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
         Keyword arguments of :class:`HammersteinWienerModel`.
     report : FitReport
     """
-    nb = _check_int("nb", nb, 0)
+    nz = _check_int("nb", nb, 1) - 1  # zeros of B
     nf = _check_int("nf", nf, 1)
     nk = _oe.estimate_delay(u, y, dt_s) if nk == "auto" else _check_int("nk", nk, 0)
     n_in = _check_int("n_breakpoints_in", n_breakpoints_in, 2)
     n_out = _check_int("n_breakpoints_out", n_breakpoints_out, 2)
-    n_par = n_in + n_out + nb + nf
-    check_min_samples(u.shape[0], 10 * n_par + nk + nb + nf, f"Hammerstein-Wiener with {n_par} parameters")
+    n_par = n_in + n_out + nz + nf
+    check_min_samples(u.shape[0], 10 * n_par + nk + nz + nf, f"Hammerstein-Wiener with {n_par} parameters")
     warnings: list[str] = []
 
-    b0, f0 = _oe.arx_fit(u, y, nf, nb + 1, nk)
+    b0, f0 = _oe.arx_fit(u, y, nf, nz + 1, nk)
     f0 = _oe.stabilised(f0)
-    b0 = _oe.numerator_fit(u, y, f0, nb + 1, nk)
+    b0 = _oe.numerator_fit(u, y, f0, nz + 1, nk)
     lin = _oe.refine_oe(u, y, b0, f0, delay=nk, fit_seed=False, max_nfev=50)
     gain = float(np.sum(lin.b) / np.sum(lin.f))
     if abs(gain) < 1e-12:
@@ -247,23 +253,37 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
     x_out = np.linspace(float(np.min(w0)) - pad, float(np.max(w0)) + pad, n_out)
     scale = float(np.std(y)) or 1.0
     n_samples = u.shape[0]
-    last = nk + nb  # index of the eliminated B coefficient
+    last = nk + nz  # index of the eliminated B coefficient
 
     def unpack(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         v_in = theta[:n_in]
         f = np.concatenate([[1.0], theta[n_in : n_in + nf]])
-        b_free = theta[n_in + nf : n_in + nf + nb]
+        b_free = theta[n_in + nf : n_in + nf + nz]
         b = np.zeros(last + 1)
         b[nk:last] = b_free
         b[last] = np.sum(f) - np.sum(b_free)
-        return v_in, b, f, theta[n_in + nf + nb :]
+        return v_in, b, f, theta[n_in + nf + nz :]
+
+    # The input map's breakpoints are fixed, so the segment of every input sample is found
+    # once, not at every step.
+    _, _, idx_in, frac_in = pwl(x_in, np.zeros(n_in), u)
+    n_par = n_in + nf + nz + n_out
+    rows = np.empty((n_par, n_samples))  # the Jacobian transposed, one buffer for every step
+
+    last_forward: dict[bytes, tuple[np.ndarray, ...]] = {}
 
     def forward(theta: np.ndarray) -> tuple[np.ndarray, ...]:
+        # The normal equations are asked for at the step just accepted: its simulation is reused.
+        key = theta.tobytes()
+        if key in last_forward:
+            return last_forward[key]
         v_in, b, f, v_out = unpack(theta)
-        s, _, idx_in, frac_in = pwl(x_in, v_in, u)
-        w = scipy.signal.lfilter(b, f, s)
+        s = v_in[idx_in] + frac_in * (v_in[idx_in + 1] - v_in[idx_in])
+        w = _oe.delayed_lfilter(b, f, s)
         y_hat, slope, idx_out, frac_out = pwl(x_out, v_out, w)
-        return b, f, s, w, y_hat, slope, idx_in, frac_in, idx_out, frac_out
+        last_forward.clear()
+        last_forward[key] = (b, f, s, w, y_hat, slope, idx_out, frac_out)
+        return last_forward[key]
 
     def resid(theta: np.ndarray) -> np.ndarray:
         f = np.concatenate([[1.0], theta[n_in : n_in + nf]])
@@ -271,33 +291,52 @@ def fit_hammerstein_wiener(u: np.ndarray, y: np.ndarray, dt_s: float, *, nb: int
             return np.full(n_samples, 1e3)
         return (forward(theta)[4] - y) / scale
 
-    def jac(theta: np.ndarray) -> np.ndarray:
-        b, f, s, w, _, slope, idx_in, frac_in, idx_out, frac_out = forward(theta)
+    def normal(theta: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, f, s, w, _, slope, idx_out, frac_out = forward(theta)
         if not _oe.stable(f):
-            return np.zeros((n_samples, theta.size))
-        cols = np.empty((n_samples, theta.size))
-        basis_in = _hat_basis(idx_in, frac_in, n_in)
-        cols[:, :n_in] = scipy.signal.lfilter(b, f, basis_in, axis=0) * slope[:, None]
+            return np.zeros((n_par, n_par)), np.zeros(n_par)
+        slope = slope / scale
+        for i in range(n_in):  # the hat function of breakpoint i, filtered by B/F: one row at a time
+            phi = (idx_in == i) * (1.0 - frac_in)
+            phi += (idx_in == i - 1) * frac_in
+            rows[i] = _oe.delayed_lfilter(b, f, phi)
+            rows[i] *= slope
         s_f = scipy.signal.lfilter([1.0], f, s)
         w_f = scipy.signal.lfilter([1.0], f, w)
-        s_last = _oe.shift(s_f, last)
         for k in range(1, nf + 1):
-            cols[:, n_in + k - 1] = slope * (s_last - _oe.shift(w_f, k))
-        for j in range(nb):
-            cols[:, n_in + nf + j] = slope * (_oe.shift(s_f, nk + j) - s_last)
-        cols[:, n_in + nf + nb :] = _hat_basis(idx_out, frac_out, n_out)
-        return cols / scale
+            row = rows[n_in + k - 1]
+            row[:] = 0.0
+            row[last:] = s_f[: n_samples - last]
+            row[k:] -= w_f[: n_samples - k]
+            row *= slope
+        for j in range(nz):
+            row = rows[n_in + nf + j]
+            row[:] = 0.0
+            row[nk + j :] = s_f[: n_samples - nk - j]
+            row[last:] -= s_f[: n_samples - last]
+            row *= slope
+        out = rows[n_in + nf + nz :]
+        out[:] = 0.0
+        cols = np.arange(n_samples)
+        out[idx_out, cols] = (1.0 - frac_out) / scale
+        out[idx_out + 1, cols] += frac_out / scale
+        return rows @ rows.T, rows @ r
 
     theta0 = np.concatenate([gain * x_in, lin.f[1:], b_start[nk:last], x_out])
-    sol = scipy.optimize.least_squares(resid, theta0, jac=jac, method="lm", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
+    sol = levenberg_marquardt(resid, normal, theta0, max_nfev=max_nfev)
     theta = sol.x
-    converged = bool(sol.status > 0)
-    if float(np.sum(resid(theta) ** 2)) > float(np.sum(resid(theta0) ** 2)):
-        theta, converged = theta0, False
+    converged = sol.converged
     if not converged:
         warnings.append(f"Hammerstein-Wiener fit did not converge: {sol.message}")
     v_in, b, f, v_out = unpack(theta)
     if np.any(np.diff(v_out) * np.sign(v_out[-1] - v_out[0]) < 0):
         warnings.append("output nonlinearity is not monotonic; y_init inversion is approximate")
-    params = {"x_in": freeze(x_in), "v_in": freeze(v_in), "b": freeze(b), "f": freeze(f), "x_out": freeze(x_out), "v_out": freeze(v_out)}
+    params = {
+        "x_in": freeze(x_in),
+        "v_in": freeze(v_in),
+        "b": freeze(b),
+        "f": freeze(f),
+        "x_out": freeze(x_out),
+        "v_out": freeze(v_out),
+    }
     return params, FitReport(converged=converged, warnings=tuple(warnings), order=nf, input_delay=nk)

@@ -37,9 +37,7 @@ def _pair(y: Any, y_hat: Any) -> tuple[np.ndarray, np.ndarray]:
     y_arr = np.asarray(y, dtype=float).reshape(-1)
     yh_arr = np.asarray(y_hat, dtype=float).reshape(-1)
     if y_arr.shape != yh_arr.shape:
-        raise SignalShapeError(
-            f"y and y_hat must have the same length: got {y_arr.shape[0]} and {yh_arr.shape[0]}"
-        )
+        raise SignalShapeError(f"y and y_hat must have the same length: got {y_arr.shape[0]} and {yh_arr.shape[0]}")
     if y_arr.shape[0] == 0:
         raise SignalShapeError("y is empty: expected at least 1 sample, got 0")
     return y_arr, yh_arr
@@ -160,6 +158,12 @@ class FitReport:
         Past and future block-Hankel horizons of the subspace step.
     input_delay : int or None
         Pure input delay of the model, samples at the model sample time (chosen or given).
+    refinement_start : str or None
+        SS models: which start won the simulation-error refinement (``subspace`` or ``arx``)
+        and both final costs; None when not refined.
+    rate_change : str or None
+        Set when the model's sample rate differs from the record's (decimation), saying from
+        what to what; None when the record's own rate was kept.
     """
 
     fit_percent: float = float("nan")
@@ -182,6 +186,8 @@ class FitReport:
     order: int | None = None
     horizons: tuple[int, int] | None = None
     input_delay: int | None = None
+    rate_change: str | None = None
+    refinement_start: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (tuples become lists; floats are exact)."""

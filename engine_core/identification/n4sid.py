@@ -83,10 +83,12 @@ class StateSpaceModel(DiscreteLinearModel):
     input_delay: int = 0
 
     def discrete_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` with the input delay as a shift register in front."""
         return with_input_delay(self.a, self.b, self.c, self.d, self.input_delay)
 
     @property
     def k_gain(self) -> np.ndarray:
+        """The innovation (Kalman) gain ``K``."""
         return self.k
 
     @property
@@ -106,6 +108,7 @@ class StateSpaceModel(DiscreteLinearModel):
         return np.roots(nz) if nz.size > 1 else np.zeros(0, dtype=complex)
 
     def estimation_output(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Simulated output on the estimation input from the identified initial state, and whether it diverged."""
         return _linear.simulate(self.a, self.b, self.c, self.d, _oe.shift(u, self.input_delay), self.x0), False
 
     def _params_to_dict(self) -> dict[str, Any]:
@@ -130,7 +133,9 @@ class StateSpaceModel(DiscreteLinearModel):
 MODEL_CLASSES["ss"] = StateSpaceModel
 
 
-def with_input_delay(a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, nk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def with_input_delay(
+    a_mat: np.ndarray, b_mat: np.ndarray, c_mat: np.ndarray, d_mat: np.ndarray, nk: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Realisation of :math:`q^{-n_k} G` with a shift chain ``[x; u(t-1); ..; u(t-n_k)]``."""
     if nk == 0:
         return a_mat, b_mat, c_mat, d_mat
@@ -152,6 +157,41 @@ def _hankel(x: np.ndarray, first: int, rows: int, cols: int) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(x[first : first + rows + cols - 1], cols)[:rows]
 
 
+#: Block-Hankel matrices larger than this many entries are reduced through their Gram matrix
+#: accumulated over column blocks (the 4i x j matrix is never formed); smaller ones by QR.
+HANKEL_QR_ENTRIES = 4_000_000
+#: Columns per block of that accumulation.
+HANKEL_BLOCK = 65_536
+
+
+def _hankel_blocks(u: np.ndarray, y: np.ndarray, i: int, lo: int, hi: int) -> np.ndarray:
+    """Columns lo..hi-1 of the stacked block-Hankel matrix [U_f; U_p; Y_p; Y_f], shape (4i, hi - lo)."""
+    cols = hi - lo
+    return np.vstack([_hankel(u, i + lo, i, cols), _hankel(u, lo, i, cols), _hankel(y, lo, i, cols), _hankel(y, i + lo, i, cols)])
+
+
+def _hankel_lower(u: np.ndarray, y: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Lower-triangular L with :math:`L L^T = H H^T / j` for the stacked block-Hankel H (4i x j).
+
+    Up to :data:`HANKEL_QR_ENTRIES` entries, L is the transposed R factor of a QR of
+    :math:`H^T/\\sqrt{j}` (the LQ factorisation of N4SID).  Beyond, the Gram matrix
+    :math:`H H^T` is accumulated over column blocks and L is its Cholesky factor: the same L
+    (up to column signs, which the oblique projection does not see) in O(i^2) memory instead
+    of O(i N); a relative jitter of 1e-13 on the diagonal keeps a rank-deficient Gram matrix
+    factorisable.
+    """
+    if 4 * i * j <= HANKEL_QR_ENTRIES:
+        stack = _hankel_blocks(u, y, i, 0, j) / np.sqrt(j)
+        return np.asarray(scipy.linalg.qr(stack.T, mode="r", check_finite=False)[0][: 4 * i, : 4 * i].T)
+    gram = np.zeros((4 * i, 4 * i))
+    for lo in range(0, j, HANKEL_BLOCK):
+        block = _hankel_blocks(u, y, i, lo, min(j, lo + HANKEL_BLOCK))
+        gram += block @ block.T
+    gram /= j
+    gram[np.diag_indices_from(gram)] += 1e-13 * float(np.trace(gram)) / gram.shape[0]
+    return np.asarray(scipy.linalg.cholesky(gram, lower=True, check_finite=False))
+
+
 def subspace_observability(u: np.ndarray, y: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """Left singular vectors and singular values of the weighted oblique projection.
 
@@ -159,14 +199,7 @@ def subspace_observability(u: np.ndarray, y: np.ndarray, horizon: int) -> tuple[
     """
     i = horizon
     j = u.shape[0] - 2 * i + 1
-    stack = np.vstack([
-        _hankel(u, i, i, j),  # U_f
-        _hankel(u, 0, i, j),  # U_p
-        _hankel(y, 0, i, j),  # Y_p
-        _hankel(y, i, i, j),  # Y_f
-    ]) / np.sqrt(j)
-    r_mat = scipy.linalg.qr(stack.T, mode="r", check_finite=False)[0]
-    lower = r_mat[: 4 * i, : 4 * i].T
+    lower = _hankel_lower(u, y, i, j)
     l_z = lower[: 3 * i, : 3 * i]
     l_yz = lower[3 * i :, : 3 * i]
     # Regression of Y_f on [U_f; W_p]; the W_p part of it is the oblique projection.
@@ -215,8 +248,16 @@ def _estimate_x0(a_mat: np.ndarray, c_mat: np.ndarray, free: np.ndarray) -> np.n
     return np.asarray(np.linalg.lstsq(obs, free[:length], rcond=None)[0])
 
 
-def _refine(u: np.ndarray, y: np.ndarray, num: np.ndarray, den: np.ndarray, max_nfev: int) -> _oe.OEResult:
+#: Names of the two refinement starts of :func:`_refine`, in order.
+REFINEMENT_STARTS = ("subspace", "arx")
+
+
+def _refine(
+    u: np.ndarray, y: np.ndarray, num: np.ndarray, den: np.ndarray, max_nfev: int
+) -> tuple[_oe.OEResult, str, list[float]]:
     """Simulation-error refinement from the subspace model and from an ARX model; best wins.
+
+    Returns the winner, the name of its start (:data:`REFINEMENT_STARTS`) and both costs.
 
     Unstable starting points are stabilised by reflecting their poles (and the numerator
     refitted), because on a chirp the subspace estimate is often unstable.
@@ -229,10 +270,21 @@ def _refine(u: np.ndarray, y: np.ndarray, num: np.ndarray, den: np.ndarray, max_
         starts.append((num if keep_num else _oe.numerator_fit(u, y, f_s, n + 1, 0), f_s))
     results = [_oe.refine_oe(u, y, b0, f0, max_nfev=max_nfev) for b0, f0 in starts]
     costs = [float(np.sum((_oe.oe_output(r.b, r.f, u, r.seed) - y) ** 2)) for r in results]
-    return results[int(np.argmin(costs))]
+    best = int(np.argmin(costs))
+    return results[best], REFINEMENT_STARTS[best], costs
 
 
-def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | None = 2, horizon: int | None = None, refine: bool = True, max_nfev: int = 60, nk: int | str = 0) -> tuple[dict[str, Any], FitReport]:
+def fit_state_space(
+    u: np.ndarray,
+    y: np.ndarray,
+    dt_s: float,
+    *,
+    order: int | None = 2,
+    horizon: int | None = None,
+    refine: bool = True,
+    max_nfev: int = 60,
+    nk: int | str = 0,
+) -> tuple[dict[str, Any], FitReport]:
     """N4SID (+ refinement) on a checked, decimated record.
 
     Parameters
@@ -272,8 +324,7 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
         raise ConfigError("horizon", f"must be at least 2 samples, got {i}")
     if order is not None and order > i:
         raise DataError(
-            f"order {order} above the Hankel rank: the block-Hankel horizon {i} allows at "
-            f"most order {i}; increase 'horizon'"
+            f"order {order} above the Hankel rank: the block-Hankel horizon {i} allows at most order {i}; increase 'horizon'"
         )
     check_min_samples(u.shape[0], 2 * i + 4 * i, f"a subspace horizon of {i}")
     delay = _oe.check_delay(nk)
@@ -303,17 +354,26 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
     d_mat = theta[n : n + 1].reshape(1, 1)
     x0 = theta[n + 1 :]
     converged = True
+    start = None
     if refine:
-        res = _refine(u, y, *_linear.ss_to_tf(a_mat, b_mat, c_mat, d_mat), max_nfev)
+        res, start, costs = _refine(u, y, *_linear.ss_to_tf(a_mat, b_mat, c_mat, d_mat), max_nfev)
+        start = f"{start} (refined simulation error: subspace start {costs[0]:.6g}, ARX start {costs[1]:.6g})"
         converged = res.converged
         if not res.converged:
             warnings.append(f"simulation-error refinement did not converge: {res.message}")
         a_mat, b_mat, c_mat, d_mat = _linear.tf_to_observer_ss(res.b, res.f)
         free = _oe.oe_output(np.zeros(1), res.f, np.zeros(u.shape[0]), res.seed)
         x0 = _estimate_x0(a_mat, c_mat, free)
-    k_gain = _linear.fit_observer_gain(*with_input_delay(a_mat, b_mat, c_mat, d_mat, delay), u_full, y)
-    params = {"a": freeze(a_mat), "b": freeze(b_mat), "c": freeze(c_mat), "d": freeze(d_mat), "x0": freeze(x0), "k": freeze(k_gain),
-              "input_delay": delay}
+    k_gain = _linear.fit_delayed_observer_gain(a_mat, b_mat, c_mat, d_mat, delay, u_full, y)
+    params = {
+        "a": freeze(a_mat),
+        "b": freeze(b_mat),
+        "c": freeze(c_mat),
+        "d": freeze(d_mat),
+        "x0": freeze(x0),
+        "k": freeze(k_gain),
+        "input_delay": delay,
+    }
     report = FitReport(
         converged=converged,
         warnings=tuple(warnings),
@@ -321,5 +381,6 @@ def fit_state_space(u: np.ndarray, y: np.ndarray, dt_s: float, *, order: int | N
         order=n,
         horizons=(i, i),
         input_delay=delay,
+        refinement_start=start,
     )
     return params, report

@@ -70,11 +70,14 @@ Nonlinearity = Literal["wavelet", "sigmoid", "linear"]
 _KIND = {"linear": 0, "wavelet": 1, "sigmoid": 2}
 
 #: Candidate unit counts for ``n_units=None``.
-AUTO_UNITS = (2, 4, 8, 16, 32)
+#: Unit counts tried when ``n_units`` is None; 0 is the linear model (the NARX's own linear start).
+AUTO_UNITS = (0, 2, 4, 8, 16, 32)
 
 
 @numba.njit(cache=True)
-def _unit_sum(kind: int, z: np.ndarray, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray, weights: np.ndarray) -> float:  # pragma: no cover - compiled
+def _unit_sum(
+    kind: int, z: np.ndarray, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray, weights: np.ndarray
+) -> float:  # pragma: no cover - compiled
     total = 0.0
     p = z.shape[0]
     for k in range(weights.shape[0]):
@@ -93,7 +96,25 @@ def _unit_sum(kind: int, z: np.ndarray, centres: np.ndarray, dil: np.ndarray, di
 
 
 @numba.njit(cache=True)
-def _free_run(kind: int, na: int, nb: int, nk: int, u: np.ndarray, y_past: np.ndarray, u_past: np.ndarray, mu: np.ndarray, sig: np.ndarray, lin: np.ndarray, bias: float, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray, weights: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
+def _free_run(
+    kind: int,
+    na: int,
+    nb: int,
+    nk: int,
+    u: np.ndarray,
+    y_past: np.ndarray,
+    u_past: np.ndarray,
+    mu: np.ndarray,
+    sig: np.ndarray,
+    lin: np.ndarray,
+    bias: float,
+    centres: np.ndarray,
+    dil: np.ndarray,
+    dirs: np.ndarray,
+    weights: np.ndarray,
+    lo: float,
+    hi: float,
+) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
     n = u.shape[0]
     p = na + nb + 1
     y = np.empty(n)
@@ -125,6 +146,96 @@ def _free_run(kind: int, na: int, nb: int, nk: int, u: np.ndarray, y_past: np.nd
         if na > 0:
             yb[0] = yt
     return y, diverged
+
+
+@numba.njit(cache=True)
+def _free_run_jacobian(
+    kind: int,
+    na: int,
+    nb: int,
+    nk: int,
+    u: np.ndarray,
+    mu: np.ndarray,
+    sig: np.ndarray,
+    lin: np.ndarray,
+    bias: float,
+    centres: np.ndarray,
+    dil: np.ndarray,
+    dirs: np.ndarray,
+    weights: np.ndarray,
+    lo: float,
+    hi: float,
+) -> tuple[np.ndarray, bool, np.ndarray]:  # pragma: no cover - compiled
+    """Free run from rest and its exact Jacobian over ``[lin, bias, weights]`` (forward sensitivities)."""
+    n = u.shape[0]
+    p = na + nb + 1
+    n_units = weights.shape[0]
+    n_par = p + 1 + n_units
+    y = np.empty(n)
+    jac = np.empty((n, n_par))
+    yb = np.zeros(max(na, 1))  # yb[0] = y(t-1)
+    sb = np.zeros((max(na, 1), n_par))  # sb[j] = d y(t-1-j) / d theta
+    ub = np.zeros(nk + nb + 1)
+    z = np.empty(p)
+    dfdz = np.empty(max(na, 1))  # d F / d z_j of the output lags
+    diverged = False
+    for t in range(n):
+        for j in range(nk + nb, 0, -1):
+            ub[j] = ub[j - 1]
+        ub[0] = u[t]
+        for j in range(na):
+            z[j] = (yb[j] - mu[j]) / sig[j]
+        for j in range(nb + 1):
+            z[na + j] = (ub[nk + j] - mu[na + j]) / sig[na + j]
+        acc = bias
+        row = jac[t]
+        for j in range(p):
+            acc += lin[j] * z[j]
+            row[j] = z[j]
+        row[p] = 1.0
+        for j in range(na):
+            dfdz[j] = lin[j]
+        for k in range(n_units):
+            if kind == 1:
+                r2 = 0.0
+                for j in range(p):
+                    dz = (z[j] - centres[k, j]) * dil[k]
+                    r2 += dz * dz
+                e = np.exp(-0.5 * r2)
+                g = (p - r2) * e
+                dg_dr2 = -e - 0.5 * g
+                for j in range(na):
+                    dfdz[j] += weights[k] * dg_dr2 * 2.0 * dil[k] * dil[k] * (z[j] - centres[k, j])
+            else:
+                sk = dil[k]
+                for j in range(p):
+                    sk += dirs[k, j] * z[j]
+                g = 1.0 / (1.0 + np.exp(-sk))
+                for j in range(na):
+                    dfdz[j] += weights[k] * g * (1.0 - g) * dirs[k, j]
+            acc += weights[k] * g
+            row[p + 1 + k] = g
+        yt = mu[p] + sig[p] * acc
+        clamped = not (yt >= lo and yt <= hi)
+        if clamped:
+            diverged = True
+            yt = min(max(yt, lo), hi) if yt == yt else mu[p]
+            for i in range(n_par):
+                row[i] = 0.0  # a bounded output does not move with the parameters
+        else:
+            for i in range(n_par):
+                v = row[i]
+                for j in range(na):
+                    v += dfdz[j] / sig[j] * sb[j, i]
+                row[i] = sig[p] * v
+        y[t] = yt
+        for j in range(na - 1, 0, -1):
+            yb[j] = yb[j - 1]
+            sb[j] = sb[j - 1]
+        if na > 0:
+            yb[0] = yt
+            sb[0] = row
+    return y, diverged, jac
 
 
 def regressors(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int = 0) -> np.ndarray:
@@ -185,11 +296,10 @@ class NarxModel(IdentifiedModel):
         z = (phi - self.mu[:p]) / self.sigma[:p]
         acc = z @ self.lin + self.bias
         if self.weights.size:
-            if self.nonlinearity == "wavelet":
-                r2 = np.sum(((z[:, None, :] - self.centres[None]) * self.dilation[None, :, None]) ** 2, axis=2)
-                acc = acc + (((z.shape[1] - r2) * np.exp(-0.5 * r2)) @ self.weights)
-            else:
-                acc = acc + (1.0 / (1.0 + np.exp(-(z @ self.directions.T + self.dilation)))) @ self.weights
+            kind = _KIND[self.nonlinearity]
+            for lo in range(0, z.shape[0], ROW_BLOCK):
+                block = z[lo : lo + ROW_BLOCK]
+                acc[lo : lo + ROW_BLOCK] += _units(kind, block, self.centres, self.dilation, self.directions) @ self.weights
         return np.asarray(self.mu[p] + self.sigma[p] * acc)
 
     def _past(self, y_init: float | np.ndarray | None) -> np.ndarray:
@@ -211,9 +321,23 @@ class NarxModel(IdentifiedModel):
     def _run(self, u: np.ndarray, y_past: np.ndarray, u_past: np.ndarray) -> tuple[np.ndarray, bool]:
         """Free run from past outputs ``y_past`` and inputs ``u_past`` (both most recent first)."""
         y, diverged = _free_run(
-            _KIND[self.nonlinearity], self.na, self.nb, self.nk, u, y_past, u_past, self.mu, self.sigma,
-            self.lin, float(self.bias), self.centres, self.dilation, self.directions, self.weights,
-            float(self.y_bounds[0]), float(self.y_bounds[1]),
+            _KIND[self.nonlinearity],
+            self.na,
+            self.nb,
+            self.nk,
+            u,
+            y_past,
+            u_past,
+            self.mu,
+            self.sigma,
+            self.lin,
+            float(self.bias),
+            self.centres,
+            self.dilation,
+            self.directions,
+            self.weights,
+            float(self.y_bounds[0]),
+            float(self.y_bounds[1]),
         )
         return y, bool(diverged)
 
@@ -258,12 +382,17 @@ class NarxModel(IdentifiedModel):
         return preds[k]
 
     def make_stepper(self, y_init: float | np.ndarray | None = None) -> NarxStepper:
-        """Stepper as :meth:`simulate`: from rest, or past outputs ``y_init`` with the inputs
-        held at the first input."""
+        """Stepper as :meth:`simulate`: from rest, or past outputs ``y_init`` with the inputs held at the first input."""
         return NarxStepper(self, self._past(y_init), hold_first_input=y_init is not None)
 
     def _params_to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"na": self.na, "nb": self.nb, "nk": self.nk, "nonlinearity": self.nonlinearity, "bias": float(self.bias)}
+        out: dict[str, Any] = {
+            "na": self.na,
+            "nb": self.nb,
+            "nk": self.nk,
+            "nonlinearity": self.nonlinearity,
+            "bias": float(self.bias),
+        }
         for name in ("mu", "sigma", "lin", "centres", "dilation", "directions", "weights", "y_bounds"):
             out[name] = getattr(self, name).tolist()
         out["n_units"] = int(self.weights.size)
@@ -273,7 +402,13 @@ class NarxModel(IdentifiedModel):
     def _params_from_dict(cls, d: Mapping[str, Any]) -> dict[str, Any]:
         p = int(d["na"]) + int(d["nb"]) + 1
         k = int(d["n_units"])
-        kw: dict[str, Any] = {"na": int(d["na"]), "nb": int(d["nb"]), "nk": int(d.get("nk", 0)), "nonlinearity": str(d["nonlinearity"]), "bias": float(d["bias"])}
+        kw: dict[str, Any] = {
+            "na": int(d["na"]),
+            "nb": int(d["nb"]),
+            "nk": int(d.get("nk", 0)),
+            "nonlinearity": str(d["nonlinearity"]),
+            "bias": float(d["bias"]),
+        }
         for name in ("mu", "sigma", "lin", "dilation", "weights", "y_bounds"):
             kw[name] = freeze(d[name])
         kw["centres"] = freeze(np.reshape(d["centres"], (k, p)))
@@ -323,22 +458,54 @@ def _kmeans(z: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 1
             if members.shape[0]:
                 c[j] = members.mean(axis=0)
     label = np.argmin(np.sum((sub[:, None, :] - c[None]) ** 2, axis=2), axis=1)
-    radii = np.array([
-        np.sqrt(np.mean(np.sum((sub[label == j] - c[j]) ** 2, axis=1))) if np.any(label == j) else 1.0
-        for j in range(k)
-    ])
+    radii = np.array(
+        [np.sqrt(np.mean(np.sum((sub[label == j] - c[j]) ** 2, axis=1))) if np.any(label == j) else 1.0 for j in range(k)]
+    )
     return c, np.maximum(radii, 1e-3)
 
 
-def _ridge(features: np.ndarray, target: np.ndarray, ridge: float) -> np.ndarray:
-    """Ridge solution via Cholesky of :math:`F^T F + \\lambda I`, :math:`\\lambda` relative."""
-    gram = features.T @ features
+#: Rows per block when unit features are formed (bounds memory at ROW_BLOCK x units).
+ROW_BLOCK = 65_536
+
+
+def _units(kind: int, z: np.ndarray, centres: np.ndarray, dil: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Unit outputs :math:`g_k(z)` for rows ``z`` (shape (n, p)), shape (n, K).
+
+    The wavelet radius uses :math:`\\lVert z - c\\rVert^2 = \\lVert z\\rVert^2 - 2 z^T c +
+    \\lVert c\\rVert^2`: an (n, K) product instead of an (n, K, p) difference array.
+    """
+    if kind == 1:
+        d2 = np.sum(z * z, axis=1)[:, None] - 2.0 * (z @ centres.T) + np.sum(centres * centres, axis=1)[None, :]
+        r2 = np.maximum(d2, 0.0) * (dil * dil)[None, :]
+        return np.asarray((z.shape[1] - r2) * np.exp(-0.5 * r2))
+    return np.asarray(1.0 / (1.0 + np.exp(-(z @ dirs.T + dil))))
+
+
+def _ridge(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
+    """Ridge solution via Cholesky of :math:`F^T F + \\lambda I`.
+
+    From the accumulated :math:`F^T F` and :math:`F^T t`, :math:`\\lambda` relative to the mean diagonal.
+    """
+    gram = gram.copy()
     lam = ridge * float(np.trace(gram)) / gram.shape[0]
     gram[np.diag_indices_from(gram)] += lam
-    return np.asarray(scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram), features.T @ target))
+    return np.asarray(scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram), rhs))
 
 
-def _build(u: np.ndarray, y: np.ndarray, dt_s: float, na: int, nb: int, nk: int, nonlinearity: str, n_units: int, ridge: float, seed: int, guard: float, start: tuple[np.ndarray, np.ndarray] | None = None) -> NarxModel:
+def _build(
+    u: np.ndarray,
+    y: np.ndarray,
+    dt_s: float,
+    na: int,
+    nb: int,
+    nk: int,
+    nonlinearity: str,
+    n_units: int,
+    ridge: float,
+    seed: int,
+    guard: float,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+) -> NarxModel:
     """Ridge fit with a fixed number of units.
 
     Without ``start`` all output weights are an equation-error ridge fit. With a linear
@@ -362,31 +529,49 @@ def _build(u: np.ndarray, y: np.ndarray, dt_s: float, na: int, nb: int, nk: int,
     if nonlinearity == "wavelet" and k:
         centres, radii = _kmeans(z, k, rng)
         dil = 1.0 / radii
-        r2 = np.sum(((z[:, None, :] - centres[None]) * dil[None, :, None]) ** 2, axis=2)
-        units = (p - r2) * np.exp(-0.5 * r2)
     elif nonlinearity == "sigmoid" and k:
         dirs = rng.standard_normal((k, p)) * (2.0 / np.sqrt(p))
         anchors = z[rng.choice(z.shape[0], size=k, replace=False)]
         dil = -np.sum(dirs * anchors, axis=1)  # each sigmoid centred on a data point
-        units = 1.0 / (1.0 + np.exp(-(z @ dirs.T + dil)))
-    else:
-        units = np.zeros((z.shape[0], 0))
+    # Normal equations accumulated over row blocks: the (n, p + 1 + K) feature matrix is never formed.
+    width = k if start is not None else p + 1 + k
+    gram = np.zeros((width, width))
+    rhs = np.zeros(width)
     if start is None:
-        features = np.hstack([z, np.ones((z.shape[0], 1)), units])
-        theta = _ridge(features, (target - mu[p]) / sig[p], ridge)
+        t_all = (target - mu[p]) / sig[p]
     else:
         w_lin = start[0]
+        t_all = (target - phi @ w_lin) / sig[p]
+    for lo in range(0, z.shape[0], ROW_BLOCK):
+        zb = z[lo : lo + ROW_BLOCK]
+        units = _units(_KIND[nonlinearity], zb, centres, dil, dirs) if k else np.zeros((zb.shape[0], 0))
+        feats = units if start is not None else np.hstack([zb, np.ones((zb.shape[0], 1)), units])
+        gram += feats.T @ feats
+        rhs += feats.T @ t_all[lo : lo + ROW_BLOCK]
+    if start is None:
+        theta = _ridge(gram, rhs, ridge)
+    else:
         lin = w_lin * sig[:p] / sig[p]
         bias0 = (float(w_lin @ mu[:p]) - mu[p]) / sig[p]
-        resid = (target - phi @ w_lin) / sig[p]
-        extra = _ridge(units, resid, ridge) if units.shape[1] else np.zeros(0)
+        extra = _ridge(gram, rhs, ridge) if k else np.zeros(0)
         theta = np.concatenate([lin, [bias0], extra])
     span = float(np.ptp(y)) or 1.0
     bounds = np.array([float(np.min(y)) - guard * span, float(np.max(y)) + guard * span])
     return NarxModel(
-        dt_s=dt_s, na=na, nb=nb, nonlinearity=nonlinearity, mu=freeze(mu), sigma=freeze(sig),
-        lin=freeze(theta[:p]), bias=float(theta[p]), centres=freeze(centres), dilation=freeze(dil),
-        directions=freeze(dirs), weights=freeze(theta[p + 1 :]), y_bounds=freeze(bounds), nk=nk,
+        dt_s=dt_s,
+        na=na,
+        nb=nb,
+        nonlinearity=nonlinearity,
+        mu=freeze(mu),
+        sigma=freeze(sig),
+        lin=freeze(theta[:p]),
+        bias=float(theta[p]),
+        centres=freeze(centres),
+        dilation=freeze(dil),
+        directions=freeze(dirs),
+        weights=freeze(theta[p + 1 :]),
+        y_bounds=freeze(bounds),
+        nk=nk,
     )
 
 
@@ -409,7 +594,14 @@ def _linear_start(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int) -> tu
 
 
 def _refine_simulation(model: NarxModel, u: np.ndarray, y: np.ndarray, max_nfev: int) -> tuple[NarxModel, bool, str]:
-    """Refine the output weights on the free-run simulation error (finite differences)."""
+    """Refine the output weights on the free-run simulation error.
+
+    The Jacobian is exact: :func:`_free_run_jacobian` propagates the sensitivities
+    :math:`S(t) = \\partial \\hat y(t)/\\partial\\theta` along the free run,
+    :math:`S(t) = \\sigma_y\\big(\\partial F/\\partial\\theta + \\sum_j (\\partial F/\\partial z_j)
+    S(t-j)/\\sigma_j\\big)` over the output lags j (zero where the guard bounds the output),
+    one pass where finite differences cost one simulation per parameter.
+    """
     p = model.lin.size
     scale = float(np.std(y)) or 1.0
 
@@ -420,14 +612,51 @@ def _refine_simulation(model: NarxModel, u: np.ndarray, y: np.ndarray, max_nfev:
         y_sim, diverged = with_theta(theta).simulate_status(u)
         return (y_sim - y) / scale * (10.0 if diverged else 1.0)
 
+    def jac(theta: np.ndarray) -> np.ndarray:
+        m = with_theta(theta)
+        _, diverged, jac_mat = _free_run_jacobian(
+            _KIND[m.nonlinearity],
+            m.na,
+            m.nb,
+            m.nk,
+            u,
+            m.mu,
+            m.sigma,
+            m.lin,
+            float(m.bias),
+            m.centres,
+            m.dilation,
+            m.directions,
+            m.weights,
+            float(m.y_bounds[0]),
+            float(m.y_bounds[1]),
+        )
+        jac_mat *= (10.0 if diverged else 1.0) / scale
+        return np.asarray(jac_mat)
+
     theta0 = np.concatenate([model.lin, [model.bias], model.weights])
-    sol = scipy.optimize.least_squares(resid, theta0, method="trf", max_nfev=max_nfev, x_scale="jac")
+    sol = scipy.optimize.least_squares(resid, theta0, jac=jac, method="trf", max_nfev=max_nfev, x_scale="jac")
     if float(np.sum(sol.fun**2)) > float(np.sum(resid(theta0) ** 2)):
         return model, False, "simulation refinement did not improve the fit"
     return with_theta(sol.x), bool(sol.status > 0), str(sol.message)
 
 
-def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int = 2, nk: int | str = 0, nonlinearity: Nonlinearity = "wavelet", n_units: int | None = None, ridge: float = 1e-6, focus: Literal["prediction", "simulation"] = "simulation", max_nfev: int = 30, seed: int = 0, guard: float = 2.0) -> tuple[dict[str, Any], FitReport]:
+def fit_narx(
+    u: np.ndarray,
+    y: np.ndarray,
+    dt_s: float,
+    *,
+    na: int = 2,
+    nb: int = 2,
+    nk: int | str = 0,
+    nonlinearity: Nonlinearity = "wavelet",
+    n_units: int | None = None,
+    ridge: float = 1e-6,
+    focus: Literal["prediction", "simulation"] = "simulation",
+    max_nfev: int = 30,
+    seed: int = 0,
+    guard: float = 2.0,
+) -> tuple[dict[str, Any], FitReport]:
     """Nonlinear ARX fit (paper Eq. 20).
 
     Parameters
@@ -446,8 +675,10 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
     nonlinearity : {"wavelet", "sigmoid", "linear"}
         Output map; ``"linear"`` is plain ARX with a direct term.
     n_units : int or None
-        Number of wavelet/sigmoid units; None picks from (2, 4, 8, 16, 32) by free-run fit
-        on the last quarter of the record.
+        Number of wavelet/sigmoid units; None picks from :data:`AUTO_UNITS` (0, the linear
+        model, included) by free-run fit on the last quarter of the record, held out while
+        the candidates are fitted on the first three quarters. The report warns if the
+        final model simulates worse on the estimation data than its linear start.
     ridge : float
         Relative ridge weight :math:`\\lambda / (\\mathrm{tr}(F^TF)/p)` on the output weights.
     focus : {"prediction", "simulation"}
@@ -482,7 +713,9 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
     delay = _oe.check_delay(nk)
     if delay is None:
         delay = _oe.estimate_delay(u, y, dt_s)
-    check_min_samples(u.shape[0], max(na, delay + nb) + 10 * (p + 1 + k_max), f"NARX na={na}, nb={nb}, nk={delay} with {k_max} units")
+    check_min_samples(
+        u.shape[0], max(na, delay + nb) + 10 * (p + 1 + k_max), f"NARX na={na}, nb={nb}, nk={delay} with {k_max} units"
+    )
     warnings: list[str] = []
     start = _linear_start(u, y, na, nb, delay) if focus == "simulation" else None
     if nonlinearity == "linear":
@@ -492,14 +725,31 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
         m_past = delay + nb
         scores = []
         for k in AUTO_UNITS:
-            trial = _build(u[:cut], y[:cut], dt_s, na, nb, delay, nonlinearity, k, ridge, seed, guard,
-                           None if start is None else (start[0], start[1][:cut]))
+            trial = _build(
+                u[:cut],
+                y[:cut],
+                dt_s,
+                na,
+                nb,
+                delay,
+                nonlinearity,
+                k,
+                ridge,
+                seed,
+                guard,
+                None if start is None else (start[0], start[1][:cut]),
+            )
             # The held-out quarter starts from the measured past outputs and inputs.
             y_past = y[cut - na : cut][::-1].copy() if na else np.zeros(0)
             u_past = u[cut - m_past : cut][::-1].copy() if m_past else np.zeros(0)
             y_sim, diverged = trial._run(u[cut:], y_past, u_past)
             scores.append(-np.inf if diverged else fit_percent(y[cut:], y_sim))
         chosen = AUTO_UNITS[int(np.argmax(scores))]
+        warnings.append(
+            "units chosen on the held-out last quarter: "
+            + ", ".join(f"{k}: {sc:.2f} %" for k, sc in zip(AUTO_UNITS, scores, strict=True))
+            + f" -> {chosen}"
+        )
     else:
         chosen = int(n_units)
     model = _build(u, y, dt_s, na, nb, delay, nonlinearity, chosen, ridge, seed, guard, start)
@@ -508,5 +758,31 @@ def fit_narx(u: np.ndarray, y: np.ndarray, dt_s: float, *, na: int = 2, nb: int 
         model, converged, message = _refine_simulation(model, u, y, max_nfev)
         if not converged:
             warnings.append(f"simulation-error refinement did not converge: {message}")
-    params = {name: getattr(model, name) for name in ("na", "nb", "nk", "nonlinearity", "mu", "sigma", "lin", "bias", "centres", "dilation", "directions", "weights", "y_bounds")}
+    if start is not None and chosen > 0:
+        fit_start = fit_percent(y, start[1])
+        y_final, _ = model._run(u, np.zeros(na), np.zeros(delay + nb))
+        fit_final = fit_percent(y, y_final)
+        if fit_final < fit_start:
+            warnings.append(
+                f"the {chosen}-unit model simulates worse on the estimation data ({fit_final:.2f} %) than its "
+                f"linear start ({fit_start:.2f} %)"
+            )
+    params = {
+        name: getattr(model, name)
+        for name in (
+            "na",
+            "nb",
+            "nk",
+            "nonlinearity",
+            "mu",
+            "sigma",
+            "lin",
+            "bias",
+            "centres",
+            "dilation",
+            "directions",
+            "weights",
+            "y_bounds",
+        )
+    }
     return params, FitReport(converged=converged, warnings=tuple(warnings), order=na, input_delay=delay)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -17,19 +18,23 @@ import scipy.optimize
 
 from engine_core.plant import layout as L
 from engine_core.plant.engine import (
+    boost_target_pa,
     brake_torque,
     cylinder_flow,
+    cylinder_flow_gain,
+    exhaust_pressure_pa,
+    fuel_per_rad_kg,
     psi_table,
-    smoothstep,
     table_lookup,
     throttle_area_m2,
     throttle_flow,
+    turbo_time_constant_s,
 )
-from engine_core.plant.kernel import RAD_S_TO_RPM, TURBO_TABLE_STEP_KG_S, run_kernel
+from engine_core.plant.kernel import TURBO_TABLE_STEP_KG_S, run_kernel
 from engine_core.plant.params import BenchParams, LimitParams, SensorParams
+from engine_core.units import CONTROL_PERIOD_S, RPM_PER_RAD_S
 
 #: Fixed control rate of the bench [s].
-CONTROL_PERIOD_S = 1e-3
 #: Uniform speed grid of the kernel's speed tables [rpm].
 TABLE_RPM0, TABLE_DRPM, TABLE_N = 0.0, 10.0, 1001
 #: Throttle-area table points over 0..(90 - phi0) deg (0.005 deg apart).
@@ -125,7 +130,7 @@ def build_tables(
     c[L.C_GAM_IV], c[L.C_GAM_IT], c[L.C_GAM_WV], c[L.C_GAM_WT] = gam.ravel()
     c[L.C_OFF_DECAY] = math.exp(-s.friction_nms_per_rad * dt_s / s.inertia_kgm2)
     c[L.C_OFF_GAIN] = (1.0 - c[L.C_OFF_DECAY]) / s.friction_nms_per_rad
-    c[L.C_SP_RATE_RAD_S2] = setpoint_ramp_rpm_per_s / RAD_S_TO_RPM
+    c[L.C_SP_RATE_RAD_S2] = setpoint_ramp_rpm_per_s / RPM_PER_RAD_S
     c[L.C_WARN_RPM] = limits.overspeed_warning_rpm
     c[L.C_TRIP_RPM] = limits.overspeed_trip_rpm
     c[L.C_QUANT_RPM] = sensors.speed_quantization_rpm
@@ -138,16 +143,25 @@ def build_tables(
     grid = TABLE_RPM0 + TABLE_DRPM * np.arange(TABLE_N)
     angles = np.linspace(0.0, c[L.C_THR_MAX_DEG], AREA_TABLE_N)
     flows = TURBO_TABLE_STEP_KG_S * np.arange(TURBO_TABLE_N)
-    tau = np.clip(e.turbo_time_constant_s * (e.turbo_reference_flow_kg_per_s / np.maximum(flows, 1e-6)) ** 0.7,
-                  e.turbo_time_constant_min_s, e.turbo_time_constant_max_s)
+    tau = np.array([turbo_time_constant_s(float(f), c) for f in flows])
     return KernelTables(
         constants=c,
         psi=psi_table(e),
         c_ev=np.interp(grid, e.c_ev_speed_rpm, e.c_ev),
         boost_pa=np.interp(grid, e.boost_speed_rpm, e.boost_max_kpa) * 1e3,
         friction_base_pa=friction_base_pa(params, grid),
-        area_m2=np.array([throttle_area_m2(float(x), e.throttle_diameter_m, e.throttle_closed_angle_deg,
-                                           e.throttle_discharge_coefficient, e.throttle_leak_area_m2) for x in angles]),
+        area_m2=np.array(
+            [
+                throttle_area_m2(
+                    float(x),
+                    e.throttle_diameter_m,
+                    e.throttle_closed_angle_deg,
+                    e.throttle_discharge_coefficient,
+                    e.throttle_leak_area_m2,
+                )
+                for x in angles
+            ]
+        ),
         turbo_decay=np.exp(-dt_s / tau),
     )
 
@@ -191,21 +205,15 @@ class OperatingPoint:
 def engine_steady_state(params: BenchParams, tables: KernelTables, throttle_deg: float, speed_rpm: float) -> OperatingPoint:
     """Solve the air path for its equilibrium at a held speed (same relations as the kernel)."""
     c = tables.constants
-    w = speed_rpm / RAD_S_TO_RPM
+    w = speed_rpm / RPM_PER_RAD_S
     a = min(max(throttle_deg, 0.0), c[L.C_THR_MAX_DEG])
     area = table_lookup(tables.area_m2, a, 0.0, c[L.C_THR_MAX_DEG] / (len(tables.area_m2) - 1))
-    k_cyl = (
-        table_lookup(tables.c_ev, speed_rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM])
-        * c[L.C_VD_M3]
-        / (4.0 * math.pi * c[L.C_RT_IM] * (c[L.C_RC] - 1.0))
-        * max(w, 0.0)
-    )
-    demand = smoothstep((a - c[L.C_BOOST_A0]) / (c[L.C_BOOST_A1] - c[L.C_BOOST_A0]))
+    k_cyl = cylinder_flow_gain(table_lookup(tables.c_ev, speed_rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM]), w, c)
     p_boost = table_lookup(tables.boost_pa, speed_rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM])
     p_ic, w_exh, p_im = c[L.C_P_AMB], 0.01, 0.5 * c[L.C_P_AMB]
     fuel_per_rad = 0.0
     for _ in range(200):
-        p_em = c[L.C_P_AMB] + c[L.C_PEM_OFFSET] + c[L.C_PEM_PER_FLOW] * w_exh + c[L.C_PEM_BOOST] * max(p_ic - c[L.C_P_AMB], 0.0)
+        p_em = exhaust_pressure_pa(w_exh, p_ic, c)
 
         def balance(p: float, p_ic: float = p_ic, p_em: float = p_em) -> float:
             return float(
@@ -216,13 +224,13 @@ def engine_steady_state(params: BenchParams, tables: KernelTables, throttle_deg:
         p_im = float(scipy.optimize.brentq(balance, 1.0, p_ic, xtol=1e-9, rtol=1e-14))
         w_th = float(throttle_flow(area, p_ic, p_im, c[L.C_SQRT_RT_IC], tables.psi)[0])
         w_cyl = float(cylinder_flow(p_im, p_em, k_cyl, c[L.C_RC], c[L.C_RESID_EXP])[0])
-        fuel_per_rad = w_cyl / (c[L.C_AFS_LAMBDA] * w) if w > 1.0 else 0.0
+        fuel_per_rad = fuel_per_rad_kg(w_cyl, w, c)
         w_exh_new = w_cyl + fuel_per_rad * w
-        p_ic_new = c[L.C_P_AMB] + demand * (p_boost - c[L.C_P_AMB]) - c[L.C_K_LOSS] * w_th * w_th
+        p_ic_new = boost_target_pa(a, p_boost, w_th, c)
         if abs(p_ic_new - p_ic) < 1e-9 and abs(w_exh_new - w_exh) < 1e-15:
             break
         p_ic, w_exh = p_ic_new, w_exh_new
-    p_em = c[L.C_P_AMB] + c[L.C_PEM_OFFSET] + c[L.C_PEM_PER_FLOW] * w_exh + c[L.C_PEM_BOOST] * max(p_ic - c[L.C_P_AMB], 0.0)
+    p_em = exhaust_pressure_pa(w_exh, p_ic, c)
     t_e = brake_torque(
         fuel_per_rad,
         p_im,
@@ -281,7 +289,7 @@ class Bench:
 
     def _initial_state(self, op: OperatingPoint, mode: int, load_torque_nm: float) -> tuple[np.ndarray, np.ndarray]:
         c = self.tables.constants
-        w = op.speed_rpm / RAD_S_TO_RPM
+        w = op.speed_rpm / RPM_PER_RAD_S
         s = np.zeros(L.N_STATES)
         s[L.S_THROTTLE_DEG] = op.throttle_deg
         s[L.S_P_IM_PA] = op.manifold_pressure_pa
@@ -299,6 +307,16 @@ class Bench:
         s[L.S_PREV_MODE] = mode
         buf = np.full(L.DELAY_BUFFER_LEN, op.fuel_per_rad_kg)
         return s, buf
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, Any, Any]:
+        """Everything :meth:`advance` changes (state, fuel buffer, noise streams), for :meth:`restore`."""
+        return (self.state.copy(), self.buffer.copy(), self._speed_rng.bit_generator.state, self._flange_rng.bit_generator.state)
+
+    def restore(self, snap: tuple[np.ndarray, np.ndarray, Any, Any]) -> None:
+        """Return to a :meth:`snapshot`: advancing again reproduces the same samples bit for bit."""
+        self.state[:], self.buffer[:] = snap[0], snap[1]
+        self._speed_rng.bit_generator.state = snap[2]
+        self._flange_rng.bit_generator.state = snap[3]
 
     @property
     def time_s(self) -> float:
@@ -368,11 +386,28 @@ class Bench:
         out: np.ndarray,
         offset: int,
     ) -> tuple[int, int]:
-        """The raw kernel call on contiguous arrays (no checks, no allocation): the hot path
-        of per-period external control.  Returns samples written and the ``CODE_*`` status."""
+        """The raw kernel call on contiguous arrays (no checks, no allocation).
+
+        The hot path of per-period external control.  Returns samples written and the ``CODE_*`` status.
+        """
         t = self.tables
         n_done, code = run_kernel(
-            self.state, self.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay,
-            throttle_cmd_deg, mode, setpoint_rpm, load_torque_nm, speed_noise_rpm, flange_noise_nm, out, offset,
+            self.state,
+            self.buffer,
+            t.constants,
+            t.psi,
+            t.c_ev,
+            t.boost_pa,
+            t.friction_base_pa,
+            t.area_m2,
+            t.turbo_decay,
+            throttle_cmd_deg,
+            mode,
+            setpoint_rpm,
+            load_torque_nm,
+            speed_noise_rpm,
+            flange_noise_nm,
+            out,
+            offset,
         )
         return int(n_done), int(code)

@@ -18,19 +18,36 @@ No limits, noise or fuel cut: it is valid inside the dyno's envelope.
 
 from __future__ import annotations
 
-import math
-
 import control as ct
 import numpy as np
 
 from engine_core.plant import layout as L
 from engine_core.plant.bench import Bench
-from engine_core.plant.engine import brake_torque, cylinder_flow, smoothstep, table_lookup, throttle_flow
-from engine_core.plant.kernel import RAD_S_TO_RPM
+from engine_core.plant.engine import (
+    boost_target_pa,
+    brake_torque,
+    cylinder_flow,
+    cylinder_flow_gain,
+    exhaust_pressure_pa,
+    fuel_per_rad_kg,
+    induction_delay_s,
+    table_lookup,
+    throttle_flow,
+    turbo_time_constant_s,
+)
+from engine_core.units import RPM_PER_RAD_S
 
 #: State names of :func:`speed_mode_system`, in order.
-STATES = ("throttle_deg", "manifold_pressure_pa", "boost_pressure_pa", "dyno_current_a", "speed_rad_s",
-          "pi_integral_rad", "delay_q", "delay_q_rate")
+STATES = (
+    "throttle_deg",
+    "manifold_pressure_pa",
+    "boost_pressure_pa",
+    "dyno_current_a",
+    "speed_rad_s",
+    "pi_integral_rad",
+    "delay_q",
+    "delay_q_rate",
+)
 
 
 def speed_mode_system(bench: Bench) -> tuple[ct.NonlinearIOSystem, np.ndarray]:
@@ -44,70 +61,79 @@ def speed_mode_system(bench: Bench) -> tuple[ct.NonlinearIOSystem, np.ndarray]:
     p = bench.params
     d, sh = p.dyno, p.shaft
     tau_th = p.engine.throttle_time_constant_s
-    k_per_cev = c[L.C_VD_M3] / (4.0 * math.pi * c[L.C_RT_IM] * (c[L.C_RC] - 1.0))
     rpm0, drpm = c[L.C_TAB_RPM0], c[L.C_TAB_DRPM]
 
     def engine(x: np.ndarray) -> tuple[float, float, float, float, float]:
         """Throttle flow, cylinder flow, exhaust flow, fuel per rad and the Padé delay [s]."""
         a, p_im, p_ic, _, w = x[:5]
-        rpm = w * RAD_S_TO_RPM
-        k_cyl = table_lookup(t_.c_ev, rpm, rpm0, drpm) * k_per_cev * max(w, 0.0)
+        rpm = w * RPM_PER_RAD_S
+        k_cyl = cylinder_flow_gain(table_lookup(t_.c_ev, rpm, rpm0, drpm), w, c)
         area = table_lookup(t_.area_m2, a, 0.0, c[L.C_THR_MAX_DEG] / (len(t_.area_m2) - 1))
         w_th = throttle_flow(area, p_ic, p_im, c[L.C_SQRT_RT_IC], t_.psi)[0]
         w_exh = w_cyl = 0.0
         for _ in range(30):  # the p_em <-> W_exh loop, exactly
-            p_em = exhaust_pressure(w_exh, p_ic)
+            p_em = exhaust_pressure_pa(w_exh, p_ic, c)
             w_cyl = cylinder_flow(p_im, p_em, k_cyl, c[L.C_RC], c[L.C_RESID_EXP])[0]
-            new = w_cyl * (1.0 + 1.0 / c[L.C_AFS_LAMBDA])
+            new = w_cyl + fuel_per_rad_kg(w_cyl, w, c) * w  # exhaust = air + fuel, as the kernel
             if abs(new - w_exh) < 1e-16:
                 break
             w_exh = new
-        delay_s = min(c[L.C_IND_DEG] / (6.0 * max(rpm, 1.0)), c[L.C_MAX_DELAY_S])
-        fuel_per_rad = w_cyl / (c[L.C_AFS_LAMBDA] * w) if w > 1.0 else 0.0  # as the kernel: no fuel at standstill
-        return w_th, w_cyl, w_exh, fuel_per_rad, delay_s
-
-    def exhaust_pressure(w_exh: float, p_ic: float) -> float:
-        return float(c[L.C_P_AMB] + c[L.C_PEM_OFFSET] + c[L.C_PEM_PER_FLOW] * w_exh
-                     + c[L.C_PEM_BOOST] * max(p_ic - c[L.C_P_AMB], 0.0))
+        return w_th, w_cyl, w_exh, fuel_per_rad_kg(w_cyl, w, c), induction_delay_s(rpm, c)
 
     def torque(x: np.ndarray, fuel_per_rad: float, w_exh: float, delay_s: float) -> float:
         fuel_delayed = fuel_per_rad - 12.0 / delay_s * x[7]
         w = x[4]
-        return float(brake_torque(fuel_delayed, x[1], exhaust_pressure(w_exh, x[2]), w,
-                                  table_lookup(t_.friction_base_pa, w * RAD_S_TO_RPM, rpm0, drpm),
-                                  c[L.C_Q_LHV_ETA], c[L.C_TORQUE_PER_PA], c[L.C_FRIC_BMEP_COEF])[0])
+        return float(
+            brake_torque(
+                fuel_delayed,
+                x[1],
+                exhaust_pressure_pa(w_exh, x[2], c),
+                w,
+                table_lookup(t_.friction_base_pa, w * RPM_PER_RAD_S, rpm0, drpm),
+                c[L.C_Q_LHV_ETA],
+                c[L.C_TORQUE_PER_PA],
+                c[L.C_FRIC_BMEP_COEF],
+            )[0]
+        )
 
     def update(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
         a, _, p_ic, i, w, z, q, q_rate = x
         cmd = min(max(u[0], 0.0), c[L.C_THR_MAX_DEG])
-        e = u[1] / RAD_S_TO_RPM - w
+        e = u[1] / RPM_PER_RAD_S - w
         w_th, w_cyl, w_exh, fuel, delay_s = engine(x)
         t_e = torque(x, fuel, w_exh, delay_s)
         v = min(max(d.back_emf_constant_v_per_rad_s * w + c[L.C_KP] * e + c[L.C_KI] * z, -d.bus_voltage_v), d.bus_voltage_v)
-        demand = smoothstep((cmd - c[L.C_BOOST_A0]) / (c[L.C_BOOST_A1] - c[L.C_BOOST_A0]))
-        p_boost = table_lookup(t_.boost_pa, w * RAD_S_TO_RPM, rpm0, drpm)
-        p_ic_ss = c[L.C_P_AMB] + demand * (p_boost - c[L.C_P_AMB]) - c[L.C_K_LOSS] * w_th * w_th
-        tau_tc = min(max(c[L.C_TAU_TC0] * (c[L.C_W_TC0] / max(w_exh, 1e-6)) ** 0.7, c[L.C_TAU_TC_MIN]), c[L.C_TAU_TC_MAX])
-        return np.array([
-            (cmd - a) / tau_th,
-            c[L.C_MANIFOLD_GAIN] * (w_th - w_cyl),
-            (p_ic_ss - p_ic) / tau_tc,
-            (v - d.armature_resistance_ohm * i - d.back_emf_constant_v_per_rad_s * w) / d.armature_inductance_h,
-            (t_e + d.torque_constant_nm_per_a * i - sh.friction_nms_per_rad * w) / sh.inertia_kgm2,
-            e,
-            q_rate,
-            fuel - 6.0 / delay_s * q_rate - 12.0 / delay_s**2 * q,
-        ])
+        p_ic_ss = boost_target_pa(cmd, table_lookup(t_.boost_pa, w * RPM_PER_RAD_S, rpm0, drpm), w_th, c)
+        tau_tc = turbo_time_constant_s(w_exh, c)
+        return np.array(
+            [
+                (cmd - a) / tau_th,
+                c[L.C_MANIFOLD_GAIN] * (w_th - w_cyl),
+                (p_ic_ss - p_ic) / tau_tc,
+                (v - d.armature_resistance_ohm * i - d.back_emf_constant_v_per_rad_s * w) / d.armature_inductance_h,
+                (t_e + d.torque_constant_nm_per_a * i - sh.friction_nms_per_rad * w) / sh.inertia_kgm2,
+                e,
+                q_rate,
+                fuel - 6.0 / delay_s * q_rate - 12.0 / delay_s**2 * q,
+            ]
+        )
 
     def output(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
         _, _, w_exh, fuel, delay_s = engine(x)
-        return np.array([x[4] * RAD_S_TO_RPM, torque(x, fuel, w_exh, delay_s)])
+        return np.array([x[4] * RPM_PER_RAD_S, torque(x, fuel, w_exh, delay_s)])
 
     s = bench.state
-    x0 = np.array([s[L.S_THROTTLE_DEG], s[L.S_P_IM_PA], s[L.S_P_IC_PA], s[L.S_CURRENT_A], s[L.S_SPEED_RAD_S],
-                   s[L.S_INTEGRAL_RAD], 0.0, 0.0])
+    x0 = np.array(
+        [s[L.S_THROTTLE_DEG], s[L.S_P_IM_PA], s[L.S_P_IC_PA], s[L.S_CURRENT_A], s[L.S_SPEED_RAD_S], s[L.S_INTEGRAL_RAD], 0.0, 0.0]
+    )
     _, _, _, fuel0, delay0 = engine(x0)
     x0[6] = fuel0 * delay0**2 / 12.0  # the Padé filter in steady state passes fuel0 through
-    system = ct.nlsys(update, output, inputs=("throttle_cmd_deg", "setpoint_rpm"),
-                      outputs=("speed_rpm", "engine_torque_nm"), states=STATES, name="bench_speed_mode")
+    system = ct.nlsys(
+        update,
+        output,
+        inputs=("throttle_cmd_deg", "setpoint_rpm"),
+        outputs=("speed_rpm", "engine_torque_nm"),
+        states=STATES,
+        name="bench_speed_mode",
+    )
     return system, x0

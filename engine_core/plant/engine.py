@@ -1,9 +1,12 @@
 """Mean-value engine relations (plant.md §2), as scalar functions.
 
 The functions are plain float arithmetic compiled with numba; the fast kernel
-(:mod:`engine_core.plant.kernel`) inlines them, and the slow reference integration
-(:mod:`engine_core.plant.reference`) calls the same code, so both integrate the same
-equations.  Pressures are in Pa, flows in kg/s, angles in degrees, speeds in rad/s.
+(:mod:`engine_core.plant.kernel`) inlines them, and the steady-state solver
+(:mod:`engine_core.plant.bench`), the continuous-time model
+(:mod:`engine_core.plant.continuous`) and the slow reference integration
+(:mod:`engine_core.plant.reference`) call the same code, so all of them use one definition
+of each relation.  The air-path relations take the kernel's constants vector ``c``
+(indices in :mod:`engine_core.plant.layout`).  Pressures are in Pa, flows in kg/s, angles in degrees, speeds in rad/s.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+from engine_core.plant import layout as L
 from engine_core.plant.params import EngineParams
 
 
@@ -57,9 +61,7 @@ def psi_table(params: EngineParams, n_intervals: int = 4000) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def throttle_area_m2(
-    angle_deg: float, diameter_m: float, closed_angle_deg: float, cd: float, leak_m2: float
-) -> float:
+def throttle_area_m2(angle_deg: float, diameter_m: float, closed_angle_deg: float, cd: float, leak_m2: float) -> float:
     """Effective throttle area of a butterfly plate (Heywood), ``A_leak + Cd pi/4 D^2 (1 - cos(a+phi0)/cos(phi0))``."""
     phi0 = closed_angle_deg * (math.pi / 180.0)
     a = min(max(angle_deg, 0.0), 90.0 - closed_angle_deg) * (math.pi / 180.0)
@@ -103,9 +105,7 @@ def psi_lookup(psi_tab: np.ndarray, pressure_ratio: float) -> tuple[float, float
 
 
 @njit(cache=True, error_model="numpy")
-def throttle_flow(
-    area_m2: float, p_up_pa: float, p_down_pa: float, sqrt_rt: float, psi_tab: np.ndarray
-) -> tuple[float, float]:
+def throttle_flow(area_m2: float, p_up_pa: float, p_down_pa: float, sqrt_rt: float, psi_tab: np.ndarray) -> tuple[float, float]:
     """Throttle mass flow [kg/s] and its derivative with respect to the downstream pressure.
 
     Notes
@@ -168,3 +168,49 @@ def brake_torque(
     bmep_pa = (imep_net_pa - friction_base_pa * fade) / (1.0 + friction_bmep_coef * fade)
     t_fric = torque_per_pa * (friction_base_pa + friction_bmep_coef * bmep_pa) * fade
     return t_ind - t_pump - t_fric, t_ind, t_pump, t_fric
+
+
+# --- air-path relations on the constants vector -------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def exhaust_pressure_pa(exhaust_flow_kg_s: float, p_ic_pa: float, c: np.ndarray) -> float:
+    """Exhaust manifold pressure: ambient + offset + a term in exhaust flow + a share of the boost."""
+    return (
+        c[L.C_P_AMB]
+        + c[L.C_PEM_OFFSET]
+        + c[L.C_PEM_PER_FLOW] * exhaust_flow_kg_s
+        + c[L.C_PEM_BOOST] * max(p_ic_pa - c[L.C_P_AMB], 0.0)
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def boost_target_pa(throttle_cmd_deg: float, boost_max_pa: float, throttle_flow_kg_s: float, c: np.ndarray) -> float:
+    """Steady intercooler pressure the turbo drives towards: boost demand by throttle, less the intake loss."""
+    demand = smoothstep((throttle_cmd_deg - c[L.C_BOOST_A0]) / (c[L.C_BOOST_A1] - c[L.C_BOOST_A0]))
+    return c[L.C_P_AMB] + demand * (boost_max_pa - c[L.C_P_AMB]) - c[L.C_K_LOSS] * throttle_flow_kg_s * throttle_flow_kg_s
+
+
+@njit(cache=True, error_model="numpy")
+def turbo_time_constant_s(exhaust_flow_kg_s: float, c: np.ndarray) -> float:
+    """Turbo lag ``tau0 (W0 / W_exh)^0.7``, clamped to [tau_min, tau_max] (slower at low exhaust flow)."""
+    tau = c[L.C_TAU_TC0] * (c[L.C_W_TC0] / max(exhaust_flow_kg_s, 1e-6)) ** 0.7
+    return min(max(tau, c[L.C_TAU_TC_MIN]), c[L.C_TAU_TC_MAX])
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_flow_gain(c_ev: float, speed_rad_s: float, c: np.ndarray) -> float:
+    """``k_cyl = C_ev(N) Vd w / (4 pi R T_im (rc - 1))`` of :func:`cylinder_flow` (no flow backwards)."""
+    return c_ev * c[L.C_VD_M3] / (4.0 * math.pi * c[L.C_RT_IM] * (c[L.C_RC] - 1.0)) * max(speed_rad_s, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def induction_delay_s(speed_rpm: float, c: np.ndarray) -> float:
+    """Induction-to-power delay ``theta / (6 N)`` [s] (theta in crank degrees), capped at the buffer's reach."""
+    return min(c[L.C_IND_DEG] / (6.0 * max(speed_rpm, 1.0)), c[L.C_MAX_DELAY_S])
+
+
+@njit(cache=True, error_model="numpy")
+def fuel_per_rad_kg(cylinder_flow_kg_s: float, speed_rad_s: float, c: np.ndarray) -> float:
+    """Fuel per radian at the air-fuel ratio; none below 1 rad/s (a stopped engine is not fuelled)."""
+    if speed_rad_s > 1.0:
+        return cylinder_flow_kg_s / (c[L.C_AFS_LAMBDA] * speed_rad_s)
+    return 0.0

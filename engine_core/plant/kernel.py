@@ -29,16 +29,17 @@ import numpy as np
 from numba import njit
 
 from engine_core.plant.engine import (
+    boost_target_pa,
     brake_torque,
     cylinder_flow,
-    smoothstep,
+    cylinder_flow_gain,
+    exhaust_pressure_pa,
+    fuel_per_rad_kg,
+    induction_delay_s,
     table_lookup,
     throttle_flow,
 )
 from engine_core.plant.layout import (
-    C_AFS_LAMBDA,
-    C_BOOST_A0,
-    C_BOOST_A1,
     C_DT_S,
     C_ETC_DECAY,
     C_FLANGE_ALPHA,
@@ -51,20 +52,13 @@ from engine_core.plant.layout import (
     C_GAM_WT,
     C_GAM_WV,
     C_IMAX,
-    C_IND_DEG,
-    C_K_LOSS,
     C_KE,
     C_KI,
     C_KP,
     C_KT,
     C_MANIFOLD_GAIN,
-    C_MAX_DELAY_S,
     C_OFF_DECAY,
     C_OFF_GAIN,
-    C_P_AMB,
-    C_PEM_BOOST,
-    C_PEM_OFFSET,
-    C_PEM_PER_FLOW,
     C_PHI_II,
     C_PHI_IW,
     C_PHI_WI,
@@ -74,7 +68,6 @@ from engine_core.plant.layout import (
     C_R,
     C_RC,
     C_RESID_EXP,
-    C_RT_IM,
     C_SP_RATE_RAD_S2,
     C_SQRT_RT_IC,
     C_TAB_DRPM,
@@ -83,7 +76,6 @@ from engine_core.plant.layout import (
     C_TORQUE_PER_PA,
     C_TRIP_RPM,
     C_VBUS,
-    C_VD_M3,
     C_WARN_RPM,
     CODE_NONFINITE,
     CODE_OK,
@@ -134,8 +126,8 @@ from engine_core.plant.layout import (
     S_STEP,
     S_THROTTLE_DEG,
 )
+from engine_core.units import RPM_PER_RAD_S
 
-RAD_S_TO_RPM = 30.0 / math.pi
 #: Grid step of the turbo-lag decay table over exhaust flow [kg/s].
 TURBO_TABLE_STEP_KG_S = 1e-4
 
@@ -198,7 +190,6 @@ def run_kernel(
     decay = c[C_ETC_DECAY]
     decay_q1 = math.sqrt(math.sqrt(decay))
     decay_q3 = decay_q1 * decay_q1 * decay_q1
-    k_cyl_per_cev = c[C_VD_M3] / (4.0 * math.pi * c[C_RT_IM] * (c[C_RC] - 1.0))
     for k in range(n):
         a = state[S_THROTTLE_DEG]
         p_im = state[S_P_IM_PA]
@@ -215,11 +206,11 @@ def run_kernel(
             and p_ic > 0.0
         ):
             return k, CODE_NONFINITE
-        rpm = w * RAD_S_TO_RPM
+        rpm = w * RPM_PER_RAD_S
         meas_rpm = rpm + speed_noise_rpm[k]
         if c[C_QUANT_RPM] > 0.0:
             meas_rpm = math.floor(meas_rpm / c[C_QUANT_RPM] + 0.5) * c[C_QUANT_RPM]
-        w_m = meas_rpm / RAD_S_TO_RPM
+        w_m = meas_rpm / RPM_PER_RAD_S
         flags = 0
         tripped = meas_rpm > c[C_TRIP_RPM]
         if meas_rpm > c[C_WARN_RPM]:
@@ -242,7 +233,7 @@ def run_kernel(
         if m == MODE_SPEED and int(state[S_PREV_MODE]) != MODE_SPEED:
             sp = w_m
             integ = c[C_R] * cur / c[C_KI] if c[C_KI] > 0.0 else 0.0
-        target = setpoint_rpm[k] / RAD_S_TO_RPM
+        target = setpoint_rpm[k] / RPM_PER_RAD_S
         max_step = c[C_SP_RATE_RAD_S2] * dt
         if max_step > 0.0:
             sp += min(max(target - sp, -max_step), max_step)
@@ -251,17 +242,15 @@ def run_kernel(
 
         # Engine algebra at the start of the period.
         w_exh = state[S_EXHAUST_FLOW_KG_S]
-        p_em = c[C_P_AMB] + c[C_PEM_OFFSET] + c[C_PEM_PER_FLOW] * w_exh + c[C_PEM_BOOST] * max(p_ic - c[C_P_AMB], 0.0)
+        p_em = exhaust_pressure_pa(w_exh, p_ic, c)
         area = table_lookup(area_tab, a, 0.0, area_step)
         w_th, _ = throttle_flow(area, p_ic, p_im, c[C_SQRT_RT_IC], psi_tab)
-        k_cyl = table_lookup(cev_tab, rpm, rpm0, drpm) * k_cyl_per_cev * max(w, 0.0)
+        k_cyl = cylinder_flow_gain(table_lookup(cev_tab, rpm, rpm0, drpm), w, c)
         w_cyl, _ = cylinder_flow(p_im, p_em, k_cyl, c[C_RC], c[C_RESID_EXP])
-        fuel_per_rad = 0.0
-        if fuel_cut == 0.0 and w > 1.0:
-            fuel_per_rad = w_cyl / (c[C_AFS_LAMBDA] * w)
+        fuel_per_rad = fuel_per_rad_kg(w_cyl, w, c) if fuel_cut == 0.0 else 0.0
         widx = int(state[S_BUF_INDEX])
         buf[widx] = fuel_per_rad
-        delay_s = min(c[C_IND_DEG] / (6.0 * max(rpm, 1.0)), c[C_MAX_DELAY_S])
+        delay_s = induction_delay_s(rpm, c)
         pos = widx - delay_s / dt
         j0 = math.floor(pos)
         frac = pos - j0
@@ -328,9 +317,7 @@ def run_kernel(
         area3 = table_lookup(area_tab, a_q3, 0.0, area_step)
         f3, j3 = _manifold_rate(p_mid, p_ic, area3, p_em, k_cyl, c, psi_tab)
         p_im_next = p_mid + h * f3 / (1.0 - 0.5 * h * min(j3, 0.0))
-        demand = smoothstep((cmd - c[C_BOOST_A0]) / (c[C_BOOST_A1] - c[C_BOOST_A0]))
-        p_boost = table_lookup(boost_tab, rpm, rpm0, drpm)
-        p_ic_ss = c[C_P_AMB] + demand * (p_boost - c[C_P_AMB]) - c[C_K_LOSS] * w_th * w_th
+        p_ic_ss = boost_target_pa(cmd, table_lookup(boost_tab, rpm, rpm0, drpm), w_th, c)
         w_exh_next = w_cyl + fuel_per_rad * w
         p_ic_next = p_ic_ss + (p_ic - p_ic_ss) * table_lookup(turbo_decay_tab, w_exh_next, 0.0, TURBO_TABLE_STEP_KG_S)
 
@@ -341,8 +328,8 @@ def run_kernel(
         out[O_TIME, col] = state[S_STEP] * dt
         out[O_SPEED, col] = rpm
         out[O_SPEED_MEAS, col] = meas_rpm
-        out[O_SETPOINT, col] = sp * RAD_S_TO_RPM
-        out[O_SPEED_ERR, col] = (sp - w_m) * RAD_S_TO_RPM
+        out[O_SETPOINT, col] = sp * RPM_PER_RAD_S
+        out[O_SPEED_ERR, col] = (sp - w_m) * RPM_PER_RAD_S
         out[O_THR_CMD, col] = cmd
         out[O_THR, col] = a
         out[O_TORQUE, col] = t_e

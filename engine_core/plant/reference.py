@@ -10,18 +10,30 @@ only; no noise; roughly 10^4 times slower than the kernel.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from engine_core.plant import layout as L
 from engine_core.plant.bench import Bench
-from engine_core.plant.engine import brake_torque, cylinder_flow, smoothstep, table_lookup, throttle_area_m2, throttle_flow
-from engine_core.plant.kernel import RAD_S_TO_RPM
+from engine_core.plant.engine import (
+    boost_target_pa,
+    brake_torque,
+    cylinder_flow,
+    cylinder_flow_gain,
+    exhaust_pressure_pa,
+    fuel_per_rad_kg,
+    induction_delay_s,
+    table_lookup,
+    throttle_area_m2,
+    throttle_flow,
+    turbo_time_constant_s,
+)
+from engine_core.units import RPM_PER_RAD_S
 
 
-def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rpm: float, rtol: float = 1e-9) -> dict[str, np.ndarray]:
+def reference_speed_mode(
+    bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rpm: float, rtol: float = 1e-9
+) -> dict[str, np.ndarray]:
     """Integrate the bench in dyno speed mode from its current state.
 
     Returns
@@ -37,7 +49,6 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
     tau_th = bench.params.engine.throttle_time_constant_s
     d = bench.params.dyno
     sh = bench.params.shaft
-    k_per_cev = c[L.C_VD_M3] / (4.0 * math.pi * c[L.C_RT_IM] * (c[L.C_RC] - 1.0))
     # Fuel history (time, fuel per rad) before the start: the kernel's buffer, oldest first.
     nbuf = len(bench.buffer)
     idx = int(s[L.S_BUF_INDEX])
@@ -46,29 +57,29 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
     hist_t = [t_start - (nbuf - j) * dt for j in range(nbuf)]
 
     def algebra(a: float, p_im: float, p_ic: float, w: float) -> tuple[float, float, float, float]:
-        rpm = w * RAD_S_TO_RPM
-        k_cyl = table_lookup(t_.c_ev, rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM]) * k_per_cev * max(w, 0.0)
+        rpm = w * RPM_PER_RAD_S
+        k_cyl = cylinder_flow_gain(table_lookup(t_.c_ev, rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM]), w, c)
         area = throttle_area_m2(a, c[L.C_THR_D], c[L.C_THR_PHI0], c[L.C_THR_CD], c[L.C_THR_LEAK])
         w_th = throttle_flow(area, p_ic, p_im, c[L.C_SQRT_RT_IC], t_.psi)[0]
         w_exh = 0.0
         for _ in range(30):  # exact solution of the p_em <-> W_exh loop
-            p_em = c[L.C_P_AMB] + c[L.C_PEM_OFFSET] + c[L.C_PEM_PER_FLOW] * w_exh + c[L.C_PEM_BOOST] * max(p_ic - c[L.C_P_AMB], 0.0)
+            p_em = exhaust_pressure_pa(w_exh, p_ic, c)
             w_cyl = cylinder_flow(p_im, p_em, k_cyl, c[L.C_RC], c[L.C_RESID_EXP])[0]
-            new = w_cyl * (1.0 + 1.0 / c[L.C_AFS_LAMBDA])
+            new = w_cyl + fuel_per_rad_kg(w_cyl, w, c) * w  # exhaust = air + fuel, as the kernel
             if abs(new - w_exh) < 1e-16:
                 break
             w_exh = new
         return w_th, w_cyl, w_exh, p_em
 
     def fuel_delayed(t: float, w: float, ht: np.ndarray, hf: np.ndarray) -> float:
-        rpm = w * RAD_S_TO_RPM
-        delay = min(c[L.C_IND_DEG] / (6.0 * max(rpm, 1.0)), c[L.C_MAX_DELAY_S])
+        rpm = w * RPM_PER_RAD_S
+        delay = induction_delay_s(rpm, c)
         return float(np.interp(t - delay, ht, hf))
 
     def torque(t: float, x: np.ndarray, ht: np.ndarray, hf: np.ndarray) -> float:
         a, p_im, p_ic, _, w = x
         _, _, _, p_em = algebra(a, p_im, p_ic, w)
-        rpm = w * RAD_S_TO_RPM
+        rpm = w * RPM_PER_RAD_S
         return float(
             brake_torque(
                 fuel_delayed(t, w, ht, hf),
@@ -84,7 +95,7 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
 
     x = np.array([s[L.S_THROTTLE_DEG], s[L.S_P_IM_PA], s[L.S_P_IC_PA], s[L.S_CURRENT_A], s[L.S_SPEED_RAD_S]])
     integ = float(s[L.S_INTEGRAL_RAD])
-    sp = setpoint_rpm / RAD_S_TO_RPM
+    sp = setpoint_rpm / RPM_PER_RAD_S
     n = len(throttle_cmd_deg)
     out = {k: np.empty(n) for k in ("time_s", "speed_rpm", "manifold_pressure_kpa", "engine_torque_nm", "dyno_current_a")}
     for k in range(n):
@@ -92,23 +103,22 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
         ht, hf = np.asarray(hist_t), np.asarray(hist_fuel)
         e = sp - x[4]
         integ += e * dt
-        v = min(max(d.back_emf_constant_v_per_rad_s * x[4] + c[L.C_KP] * e + c[L.C_KI] * integ, -d.bus_voltage_v), d.bus_voltage_v)
+        v = min(
+            max(d.back_emf_constant_v_per_rad_s * x[4] + c[L.C_KP] * e + c[L.C_KI] * integ, -d.bus_voltage_v), d.bus_voltage_v
+        )
         cmd = float(np.clip(throttle_cmd_deg[k], 0.0, c[L.C_THR_MAX_DEG]))
         out["time_s"][k] = t0
-        out["speed_rpm"][k] = x[4] * RAD_S_TO_RPM
+        out["speed_rpm"][k] = x[4] * RPM_PER_RAD_S
         out["manifold_pressure_kpa"][k] = x[1] * 1e-3
         out["engine_torque_nm"][k] = torque(t0, x, ht, hf)
         out["dyno_current_a"][k] = x[3]
-        demand = smoothstep((cmd - c[L.C_BOOST_A0]) / (c[L.C_BOOST_A1] - c[L.C_BOOST_A0]))
 
-        def rhs(t: float, y: np.ndarray, cmd: float = cmd, v: float = v, demand: float = demand,
-                ht: np.ndarray = ht, hf: np.ndarray = hf) -> list[float]:
+        def rhs(t: float, y: np.ndarray, cmd: float = cmd, v: float = v, ht: np.ndarray = ht, hf: np.ndarray = hf) -> list[float]:
             a, p_im, p_ic, i, w = y
             w_th, w_cyl, w_exh, _ = algebra(a, p_im, p_ic, w)
-            rpm = w * RAD_S_TO_RPM
-            p_boost = table_lookup(t_.boost_pa, rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM])
-            p_ic_ss = c[L.C_P_AMB] + demand * (p_boost - c[L.C_P_AMB]) - c[L.C_K_LOSS] * w_th * w_th
-            tau_tc = min(max(c[L.C_TAU_TC0] * (c[L.C_W_TC0] / max(w_exh, 1e-6)) ** 0.7, c[L.C_TAU_TC_MIN]), c[L.C_TAU_TC_MAX])
+            rpm = w * RPM_PER_RAD_S
+            p_ic_ss = boost_target_pa(cmd, table_lookup(t_.boost_pa, rpm, c[L.C_TAB_RPM0], c[L.C_TAB_DRPM]), w_th, c)
+            tau_tc = turbo_time_constant_s(w_exh, c)
             t_e = torque(t, y, ht, hf)
             return [
                 (cmd - a) / tau_th,
@@ -123,6 +133,6 @@ def reference_speed_mode(bench: Bench, throttle_cmd_deg: np.ndarray, setpoint_rp
             y = sol.sol(tt)
             _w_th, w_cyl, _, _ = algebra(y[0], y[1], y[2], y[4])
             hist_t.append(float(tt))
-            hist_fuel.append(w_cyl / (c[L.C_AFS_LAMBDA] * y[4]))
+            hist_fuel.append(fuel_per_rad_kg(w_cyl, y[4], c))
         x = sol.y[:, -1]
     return out

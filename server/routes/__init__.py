@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
+from typing import Any
+
 from fastapi import Request
 
+from server.errors import Unprocessable
 from server.services import RunService
 
 
@@ -16,4 +20,17 @@ async def get_service(request: Request) -> RunService:
     return service
 
 
-__all__ = ["get_service"]
+async def json_document(request: Request) -> Any:
+    """The request body as a JSON document; an empty or malformed body is a 422 naming ``<body>``."""
+    raw = await request.body()
+    if not raw.strip():
+        raise Unprocessable('the body is empty; send a run document, e.g. {"kind": "bench", "duration_s": 5}', field="<body>")
+    try:
+        return json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise Unprocessable(f"the body is not valid JSON: {exc}", field="<body>") from exc
+    except RecursionError as exc:
+        raise Unprocessable("the body nests JSON too deeply", field="<body>") from exc
+
+
+__all__ = ["get_service", "json_document"]

@@ -1,4 +1,4 @@
-"""Live-session control: lease, commands, stop and emergency stop."""
+"""Live-session control: lease, commands, stop, emergency stop, reset, alarms, limits, ramps, pause."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Response
 
+from server import live_schemas as LS
 from server import schemas as S
+from server.permissions import require
 from server.routes import get_service
 from server.services import RunService
 
@@ -16,31 +18,81 @@ LeaseToken = Annotated[str | None, Header(alias="X-Lease-Token", max_length=200)
 _ERR: dict[int | str, dict[str, Any]] = {404: {}, 409: {}}
 
 
-@router.post("/{run_id}/lease", responses=_ERR)
-def take_lease(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> S.LeasePublic:
-    """Take the control lease, or renew it by sending the current token."""
-    return service.lease(run_id, x_lease_token)
+@router.post("/{run_id}/lease", responses=_ERR, dependencies=[require("operator", audit="live.lease")])
+def take_lease(run_id: str, service: Service, x_lease_token: LeaseToken = None, takeover: bool = False) -> S.LeasePublic:
+    """Take the control lease, or renew it by sending the current token; ``takeover=true`` takes it from its
+    holder (who is told, and sees a ``lease_takeover`` event)."""
+    return service.sessions.lease(run_id, x_lease_token, takeover=takeover)
 
 
-@router.delete("/{run_id}/lease", status_code=204, responses=_ERR)
+@router.delete("/{run_id}/lease", status_code=204, responses=_ERR, dependencies=[require("operator", audit="live.release")])
 def release_lease(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> Response:
-    service.release(run_id, x_lease_token)
+    service.sessions.release(run_id, x_lease_token)
     return Response(status_code=204)
 
 
-@router.post("/{run_id}/commands", responses=_ERR)
+@router.post("/{run_id}/commands", responses=_ERR, dependencies=[require("operator", audit="live.command")])
 def send_command(run_id: str, cmd: S.LiveCommandIn, service: Service, x_lease_token: LeaseToken = None) -> S.DemandPublic:
     """Change throttle, dyno mode, speed setpoint or load torque (needs the lease)."""
-    return service.command(run_id, x_lease_token, cmd)
+    return service.sessions.command(run_id, x_lease_token, cmd)
 
 
-@router.post("/{run_id}/stop", status_code=202, responses=_ERR)
+@router.post("/{run_id}/stop", status_code=202, responses=_ERR, dependencies=[require("operator", audit="live.stop")])
 def stop_session(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> S.RunStatusPublic:
     """End the session normally (needs the lease if one is held)."""
-    return service.stop(run_id, x_lease_token, emergency=False)
+    return service.sessions.stop(run_id, x_lease_token, emergency=False)
 
 
-@router.post("/{run_id}/estop", status_code=202, responses=_ERR)
-def emergency_stop(run_id: str, service: Service) -> S.RunStatusPublic:
-    """Emergency stop: throttle closed and fuel cut at once; allowed to any client."""
-    return service.stop(run_id, None, emergency=True)
+@router.post("/{run_id}/estop", status_code=202, responses=_ERR, dependencies=[require("operator", audit="live.estop")])
+def emergency_stop(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> S.RunStatusPublic:
+    """Emergency stop: throttle closed and fuel cut at once; allowed to any operator, lease or not (recorded).
+
+    The lease token, when sent, only says who pressed it: the lease holder's console or another client."""
+    return service.sessions.stop(run_id, x_lease_token, emergency=True)
+
+
+@router.get("/{run_id}/live", responses=_ERR, dependencies=[require("viewer")])
+def live_state(run_id: str, service: Service) -> LS.LiveStatePublic:
+    """The session's state, alarms, limits, ramps, allowed command ranges and transitions (any client)."""
+    return service.sessions.live_state(run_id)
+
+
+@router.post("/{run_id}/reset", responses={**_ERR, 422: {}}, dependencies=[require("operator", audit="live.reset")])
+def reset_session(run_id: str, body: LS.ResetIn, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """From the safe state back to running; acknowledges the alarms (needs the lease, ``acknowledge: true``)."""
+    return service.sessions.live_action(run_id, x_lease_token, "reset", body)
+
+
+@router.post("/{run_id}/acknowledge", responses=_ERR, dependencies=[require("operator", audit="live.acknowledge")])
+def acknowledge_alarms(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """Acknowledge every open alarm (needs the lease); who and when go into the alarm list."""
+    return service.sessions.live_action(run_id, x_lease_token, "acknowledge")
+
+
+@router.post("/{run_id}/pause", responses=_ERR, dependencies=[require("operator", audit="live.pause")])
+def pause_session(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """Hold the present demand (a running sequence stops counting); needs the lease."""
+    return service.sessions.live_action(run_id, x_lease_token, "pause")
+
+
+@router.post("/{run_id}/resume", responses=_ERR, dependencies=[require("operator", audit="live.resume")])
+def resume_session(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    return service.sessions.live_action(run_id, x_lease_token, "resume")
+
+
+@router.put("/{run_id}/limits", responses={**_ERR, 422: {}}, dependencies=[require("operator", audit="live.limits")])
+def set_limit(run_id: str, body: LS.LimitIn, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """Set one test limit live (needs the lease); a trip beyond the rig's limit is a 422 naming ``trip``."""
+    return service.sessions.live_action(run_id, x_lease_token, "limit", body)
+
+
+@router.put("/{run_id}/ramps", responses={**_ERR, 422: {}}, dependencies=[require("operator", audit="live.ramps")])
+def set_ramps(run_id: str, body: LS.RampsIn, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """Set the speed, torque and throttle set-point ramp rates live (needs the lease)."""
+    return service.sessions.live_action(run_id, x_lease_token, "ramps", body)
+
+
+@router.post("/{run_id}/skip", responses=_ERR, dependencies=[require("operator", audit="live.skip")])
+def skip_step(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """End the present step of a live sequence now and go on with the next (needs the lease)."""
+    return service.sessions.live_action(run_id, x_lease_token, "skip")

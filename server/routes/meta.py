@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Response
 
 import engine_core
-from engine_core.config import RUN_KINDS
-from engine_core.paper import PAPER_FIGURES
-from engine_core.plant.layout import CHANNELS
+from engine_core import CHANNELS, PAPER_FIGURES, RUN_KINDS
 from server import schemas as S
 from server.db import RUN_STATUSES
+from server.health import health_report
+from server.permissions import public, require
 from server.routes import get_service
 from server.routes.static import plotly_url
 from server.services import RunService
@@ -21,15 +21,16 @@ router = APIRouter(prefix="/api", tags=["meta"])
 Service = Annotated[RunService, Depends(get_service)]
 
 
-@router.get("/health")
-async def health(service: Service) -> S.Health:
-    return S.Health(
-        status="ok", workers_ready=service.jobs.ready.is_set(), active_jobs=service.jobs.active_count(),
-        live_sessions=service.live.count(),
-    )
+@router.get("/health", dependencies=[public()], responses={503: {"model": S.Health}})
+async def health(service: Service, response: Response) -> S.Health:
+    """Database (a real query), data directory (writable, free space) and workers; 503 naming what failed."""
+    report = health_report(service.settings, service.db, service.jobs, service.live.count())
+    if report.failing:
+        response.status_code = 503
+    return report
 
 
-@router.get("/meta")
+@router.get("/meta", dependencies=[require("viewer")])
 async def meta(service: Service) -> S.Meta:
     s = service.settings
     return S.Meta(

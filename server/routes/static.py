@@ -12,6 +12,7 @@ from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from server.errors import NotFound
+from server.permissions import public
 
 router = APIRouter(include_in_schema=False)
 LONG_CACHE = "public, max-age=31536000, immutable"
@@ -45,7 +46,7 @@ def _default_icon() -> bytes:
     return struct.pack("<HHH", 0, 1, 1) + struct.pack("<BBBBHHII", w, h, 0, 0, 1, 32, len(image), 22) + image
 
 
-@router.api_route("/favicon.ico", methods=["GET", "HEAD"])
+@router.api_route("/favicon.ico", methods=["GET", "HEAD"], dependencies=[public()])
 def favicon() -> Response:
     path = web_dir() / "favicon.ico"
     if path.is_file():
@@ -53,7 +54,7 @@ def favicon() -> Response:
     return Response(_default_icon(), media_type="image/x-icon", headers={"Cache-Control": "public, max-age=86400"})
 
 
-@router.api_route("/vendor/plotly-{version}.min.js", methods=["GET", "HEAD"])
+@router.api_route("/vendor/plotly-{version}.min.js", methods=["GET", "HEAD"], dependencies=[public()])
 def plotly_bundle(version: str) -> FileResponse:
     current, path = plotly_js()
     if version != current or not path.is_file():

@@ -4,6 +4,12 @@ Messages: ``{"type": "hello", "run_id", "status", "units"}`` once, then ``frame`
 (``seq``, ``dropped``, ``t``, ``channels``, ``status``, ``progress``), ``event`` and finally
 ``{"type": "end", "status"}``.  A finished run gets ``hello`` and ``end`` at once; clients
 backfill over ``GET /api/runs/{id}/signals``.
+
+A stream outlives no credential: while it is open its caller's credentials are checked again
+every ``stream_auth_check_s`` (default 2 s), and a revoked token, an ended session (logout)
+or a removed user closes it with an ``error`` message and code 4401.  A revocation made through
+this server is seen at the next check; one made by the CLI (another process) may take the
+principal cache's :data:`~server.users.PRINCIPAL_CACHE_S` (5 s) longer.
 """
 
 from __future__ import annotations
@@ -11,18 +17,22 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from engine_core.plant.layout import CHANNEL_UNITS, CHANNELS
-from server.errors import ApiError
+from engine_core import CHANNEL_UNITS, CHANNELS
+from server.connlimits import stream_slot
+from server.errors import ApiError, Unauthorized
+from server.permissions import authenticate, require
 from server.services import RunService
+from server.stream_messages import message as stream_message
 
 router = APIRouter()
 
 
-@router.websocket("/api/runs/{run_id}/stream")
+@router.websocket("/api/runs/{run_id}/stream", dependencies=[require("viewer"), stream_slot])
 async def stream(websocket: WebSocket, run_id: str, channels: str | None = None) -> None:
     service: RunService = websocket.app.state.service
     await websocket.accept()
@@ -31,32 +41,49 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
         names = [c.strip() for c in channels.split(",") if c.strip() and c.strip() != "time_s"]
         unknown = [n for n in names if n not in CHANNEL_UNITS]
         if unknown:
-            await _error_close(websocket, 422, "invalid_request", f"unknown channel(s) {', '.join(unknown)}", "channels")
+            await _error_close(websocket, 422, "invalid", f"unknown channel(s) {', '.join(unknown)}", "channels")
             return
     hub = service.hub
     sub = hub.subscribe(run_id, tuple(names) if channels else None)
     try:
         if sub is None:
             try:
-                run = await run_in_threadpool(service.get, run_id)
+                run = await run_in_threadpool(service.history.get, run_id)
             except ApiError as exc:
                 await _error_close(websocket, exc.status, exc.code, exc.message, exc.field)
                 return
-            hello = {"type": "hello", "run_id": run_id, "status": run.status, "units": _units(names)}
+            hello = stream_message("hello", run_id=run_id, status=run.status, units=_units(names))
             await websocket.send_text(json.dumps(hello))
-            await websocket.send_text(json.dumps({"type": "end", "status": run.status}))
+            await websocket.send_text(json.dumps(stream_message("end", status=run.status)))
             await websocket.close()
             return
-        await websocket.send_text(json.dumps({"type": "hello", "run_id": run_id, "status": "running", "units": _units(names)}))
+        status = (await run_in_threadpool(service.history.get, run_id)).status  # queued or running: the stored truth
+        await websocket.send_text(json.dumps(stream_message("hello", run_id=run_id, status=status, units=_units(names))))
         receiver = asyncio.create_task(_drain(websocket))
+        loop = asyncio.get_running_loop()
+        check_s = service.settings.stream_auth_check_s if service.settings.auth_enabled else None
+        next_check = loop.time() + (check_s or 0.0)
+        getter: asyncio.Future[str | None] | None = None
         try:
             while not receiver.done():
-                getter = asyncio.ensure_future(sub.get())
-                done, _ = await asyncio.wait({getter, receiver}, return_when=asyncio.FIRST_COMPLETED)
-                if getter not in done:
+                if check_s is not None and loop.time() >= next_check:
+                    refused = await run_in_threadpool(_refused, websocket)
+                    if refused is not None:
+                        await _error_close(websocket, refused.status, refused.code, refused.message, refused.field)
+                        return
+                    next_check = loop.time() + check_s
+                if getter is None:
+                    getter = asyncio.ensure_future(sub.get())
+                wait_s = None if check_s is None else max(0.0, next_check - loop.time())
+                waiting: set[asyncio.Future[Any]] = {getter, receiver}
+                done, _ = await asyncio.wait(waiting, timeout=wait_s, return_when=asyncio.FIRST_COMPLETED)
+                if receiver in done and getter not in done:
                     getter.cancel()
                     break
+                if getter not in done:
+                    continue  # time for the credential check
                 text = getter.result()
+                getter = None
                 if text is None:
                     break
                 try:
@@ -67,6 +94,8 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
             if not receiver.done():
                 await websocket.close()
         finally:
+            if getter is not None:
+                getter.cancel()
             receiver.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await receiver
@@ -75,6 +104,17 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
     finally:
         if sub is not None:
             hub.unsubscribe(run_id, sub)
+
+
+def _refused(websocket: WebSocket) -> ApiError | None:
+    """Why the stream's credentials no longer let it watch (revoked, logged out, removed), or ``None``."""
+    try:
+        principal = authenticate(websocket)
+    except ApiError as exc:
+        return exc
+    if principal is None or not principal.has("viewer"):
+        return Unauthorized("the stream's credentials are no longer valid", field="Authorization")
+    return None
 
 
 async def _drain(websocket: WebSocket) -> None:
@@ -87,7 +127,7 @@ async def _drain(websocket: WebSocket) -> None:
 
 
 async def _error_close(websocket: WebSocket, status: int, code: str, message: str, field: str | None) -> None:
-    body = {"type": "error", "error": {"status": status, "code": code, "message": message, "field": field}}
+    body = stream_message("error", error={"status": status, "code": code, "message": message, "field": field})
     await websocket.send_text(json.dumps(body))
     await websocket.close(code=4000 + status)
 

@@ -6,9 +6,14 @@ import pytest
 
 from engine_core.config import CruiseConfig, RampLoad
 from engine_core.errors import ConfigError
-from engine_core.studies import cruise_study, stored_scheduling_models
+from engine_core.stored_models import stored_scheduling_models
+from engine_core.studies import cruise_study
 
-SHORT = {"duration_s": 6.0, "controllers": ["gain_scheduled_dob"], "load": RampLoad(type="ramp", start_nm=20.0, end_nm=50.0, start_s=1.0, end_s=4.0)}
+SHORT = {
+    "duration_s": 6.0,
+    "controllers": ["gain_scheduled_dob"],
+    "load": RampLoad(type="ramp", start_nm=20.0, end_nm=50.0, start_s=1.0, end_s=4.0),
+}
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +24,9 @@ def first_run() -> tuple[dict, list[dict]]:
 
 def test_stored_models_of_a_cruise_run_rebuild_its_design_exactly(first_run: tuple[dict, list[dict]]) -> None:
     summary, models = first_run
-    assert sorted(m["name"] for m in models) == sorted(f"{k} @ {a} deg / 2000 rpm (cruise design)" for a in (3, 5, 10) for k in ("ss", "tf"))
+    assert sorted(m["name"] for m in models) == sorted(
+        f"{k} @ {a} deg / 2000 rpm (cruise design)" for a in (3, 5, 10) for k in ("ss", "tf")
+    )
     ids = [f"m{k}" for k in range(len(models))]
     again, _, _, new_models = cruise_study(CruiseConfig(**SHORT, model_ids=ids, models=models))
     assert new_models == []  # nothing was identified, so nothing new is stored

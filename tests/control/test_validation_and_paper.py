@@ -13,6 +13,7 @@ import pytest
 
 from engine_core.config import IdentificationConfig, ValidationConfig, parse_run_config
 from engine_core.control.validation import SEQUENCES, TorquePI, model_loop, oscillates
+from engine_core.paper_report import paper_table_text
 from engine_core.runs import execute
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -66,8 +67,15 @@ def test_oscillation_flag_on_synthetic_signals() -> None:
 
 
 def test_validation_run_kind_reports_rmse_per_sequence_and_model() -> None:
-    out = execute(ValidationConfig(methods=["ss", "hw"], sequences=["60_74_nm", "63_64_nm"], user_steps=[(0.0, 40.0), (2.0, 45.0), (5.0, 45.0)]))
+    out = execute(
+        ValidationConfig(
+            methods=["ss", "hw"], sequences=["60_74_nm", "63_64_nm"], user_steps=[(0.0, 40.0), (2.0, 45.0), (5.0, 45.0)]
+        )
+    )
     assert out.status == "succeeded"
+    from engine_core import ValidationSummary
+
+    assert ValidationSummary.model_validate(out.summary).pi.control_dt_s > 0  # stored as its published contract
     rmse = out.summary["rmse"]
     assert set(rmse) == {"60_74_nm", "63_64_nm", "user"}
     for seq in rmse.values():
@@ -88,7 +96,9 @@ def test_cruise_config_rejects_a_load_outside_the_dyno_envelope() -> None:
 def test_paper_run_prints_the_documented_json(tmp_path: Path) -> None:
     cfg = tmp_path / "paper.json"
     cfg.write_text(json.dumps({"kind": "paper"}))
-    res = subprocess.run([sys.executable, "-m", "server.cli", "run", str(cfg), "--json"], capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-m", "server.cli", "run", str(cfg), "--json"], capture_output=True, text=True, cwd=ROOT
+    )
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
     for m in ("ss", "narx", "hw"):
@@ -96,12 +106,35 @@ def test_paper_run_prints_the_documented_json(tmp_path: Path) -> None:
         assert "rmse_nm" in doc["validation"]["full_range"][m]
     assert set(doc["validation"]) == {"full_range", "60_74_nm", "63_64_nm"}
     for ramp in ("ramp_up", "ramp_down"):
-        for c in ("fixed_pid", "gain_scheduled", "gain_scheduled_dob", "gain_scheduled_dob_measured"):
-            assert {"max_deviation_rpm", "rmse_rpm"} <= set(doc["cruise"][ramp][c])
+        for c in (
+            "fixed_pid",
+            "gain_scheduled",
+            "gain_scheduled_dob",
+            "gain_scheduled_dob_measured",
+            "gain_scheduled_matched_ms",
+        ):
+            assert {"max_deviation_rpm", "rmse_rpm", "ms", "ms_between_points"} <= set(doc["cruise"][ramp][c])
+        # the fairness row is tuned to the DOB's combined Ms at the points
+        assert doc["cruise"][ramp]["gain_scheduled_matched_ms"]["ms"] == pytest.approx(
+            doc["cruise"][ramp]["gain_scheduled_dob"]["ms"], rel=0.01
+        )
         # The paper's own figures stay as the line not to fall behind (Tables 8-9).
-        assert doc["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"] < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"]
-        assert doc["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"] < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"]
+        assert (
+            doc["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"]
+            < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["max_deviation_rpm"]
+        )
+        assert (
+            doc["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"] < doc["paper"]["cruise"][ramp]["gain_scheduled_dob"]["rmse_rpm"]
+        )
     assert doc["elapsed_s"] > 0.0
+    assert doc["operating_point"]["speed_rpm"] == 2000.0 and doc["validation_pi"]["source"] == "tuned"
+    rob = doc["robustness"]["scenarios"]
+    assert len(rob) == 11 and all(
+        set(sc["controllers"]) == {"gain_scheduled", "gain_scheduled_dob", "fixed_pid"} for sc in rob.values()
+    )
+    assert set(doc["comparison_notes"]) == {"cruise", "validation", "validation_rmse", "rmse"}
+    text = paper_table_text(doc)
+    assert "ratio" in text and "Robustness" in text and "GS PID at the DOB's Ms" in text and "0.089 Nm·s/rad" in text
 
 
 def test_study_runs_report_progress_and_honour_cancel() -> None:
@@ -114,8 +147,11 @@ def test_study_runs_report_progress_and_honour_cancel() -> None:
         calls["n"] += 1
         return any(msg.startswith("cruise") for _, msg in seen)
 
-    out = execute(CruiseConfig(controllers=["gain_scheduled", "gain_scheduled_dob"]), on_progress=lambda f, m: seen.append((f, m)),
-                  should_cancel=cancel_after_design)
+    out = execute(
+        CruiseConfig(controllers=["gain_scheduled", "gain_scheduled_dob"]),
+        on_progress=lambda f, m: seen.append((f, m)),
+        should_cancel=cancel_after_design,
+    )
     assert out.status == "cancelled" and "cruise" in out.reason
     fractions = [f for f, _ in seen]
     assert fractions == sorted(fractions) and any("scheduling point" in m for _, m in seen)
@@ -131,7 +167,9 @@ def test_validation_cancel_and_bad_embedded_models() -> None:
 def test_validation_refuses_stored_models_of_another_speed() -> None:
     from engine_core.identification.experiment import run_identification
 
-    res = run_identification(IdentificationConfig(speed_rpm=2500.0, methods=["ss"], validation=["steps"], excitation={"duration_s": 6.0}))
+    res = run_identification(
+        IdentificationConfig(speed_rpm=2500.0, methods=["ss"], validation=["steps"], excitation={"duration_s": 6.0})
+    )
     doc = res["models"][0]
     assert doc["operating_point"] == {"throttle_deg": 5.0, "speed_rpm": 2500.0}
     out = execute(ValidationConfig(sequences=["63_64_nm"], model_ids=["m1"], models=[doc]))  # speed_rpm defaults to 2000

@@ -76,3 +76,15 @@ def test_identification_run_kind_stores_models_and_ss_zeros() -> None:
     assert model["params"]["input_delay"] == ss["input_delay_samples"] == 4
     assert model["report"]["order"] == 2  # the paper's 2nd-order model, plus the delay chain
     assert len(out.channels["torque_reconstructed_nm"]) == len(out.channels["time_s"])
+
+
+def test_the_summary_meets_its_published_contract(bench_run: tuple[float, dict[str, Any]]) -> None:
+    """The experiment's summary validates as IdentificationSummary; a drifted key is refused."""
+    from engine_core import IdentificationSummary
+
+    _, res = bench_run
+    typed = IdentificationSummary.model_validate(res["summary"])
+    assert set(typed.methods) == {"ss", "narx", "hw", "tf"} and typed.methods["ss"].fit_percent_chirp is not None
+    drifted = {**res["summary"], "methods": {"ss": {**res["summary"]["methods"]["ss"], "fit_chirp": 1.0}}}
+    with pytest.raises(ValueError, match="fit_chirp"):
+        IdentificationSummary.model_validate(drifted)

@@ -54,6 +54,13 @@ def test_prbs_poles_within_1_percent(prbs_record: tuple[np.ndarray, np.ndarray, 
     assert model.report.singular_values is not None and model.report.order == 2
 
 
+def test_default_keeps_the_rate(chirp_record: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    """No silent decimation: without decimate_to_hz the model runs at the record's rate."""
+    u, y, _ = chirp_record
+    model = identify("ss", u=u[:6000], y=y[:6000], dt_s=1e-3, order=2, refine=False)
+    assert model.dt_s == 1e-3 and model.report.rate_change is None
+
+
 def test_automatic_order_is_two(prbs_record: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     u, y, _ = prbs_record
     model = identify("ss", u=u, y=y, dt_s=0.01, decimate_to_hz=None, order=None)
@@ -62,9 +69,10 @@ def test_automatic_order_is_two(prbs_record: tuple[np.ndarray, np.ndarray, np.nd
 
 def test_chirp_poles_and_subspace_is_worse(chirp_record: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     u, y, z_true = chirp_record
-    refined = identify("ss", u=u, y=y, dt_s=1e-3, order=2)
-    subspace = identify("ss", u=u, y=y, dt_s=1e-3, order=2, refine=False)
-    assert refined.dt_s == pytest.approx(0.005)  # default decimation to 200 Hz
+    refined = identify("ss", u=u, y=y, dt_s=1e-3, order=2, decimate_to_hz=200.0)
+    subspace = identify("ss", u=u, y=y, dt_s=1e-3, order=2, refine=False, decimate_to_hz=200.0)
+    assert refined.dt_s == pytest.approx(0.005)  # decimation to 200 Hz, asked for
+    assert refined.report.rate_change is not None and "1000 Hz to 200 Hz" in refined.report.rate_change
     assert _pole_error(refined.poles, z_true) < 0.01  # 1 % (brief)
     # Pure subspace on a chirp: worse poles and a worse simulation fit.
     assert _pole_error(subspace.poles, z_true) > _pole_error(refined.poles, z_true)

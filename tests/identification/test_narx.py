@@ -31,8 +31,9 @@ def record() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("nonlinearity", ["wavelet", "sigmoid"])
 def test_heldout_fit_above_95(record: tuple[np.ndarray, np.ndarray, np.ndarray], nonlinearity: str) -> None:
     u, y, y0 = record
-    model = identify("narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None,
-                     u_val=u[4000:], y_val=y0[4000:], nonlinearity=nonlinearity)
+    model = identify(
+        "narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None, u_val=u[4000:], y_val=y0[4000:], nonlinearity=nonlinearity
+    )
     assert isinstance(model, NarxModel)
     assert model.report.fit_percent_validation is not None
     assert model.report.fit_percent_validation >= 95.0  # brief: >= 95 % on held-out data
@@ -41,10 +42,12 @@ def test_heldout_fit_above_95(record: tuple[np.ndarray, np.ndarray, np.ndarray],
 
 def test_linear_is_worse_than_wavelet(record: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     u, y, y0 = record
-    lin = identify("narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None,
-                   u_val=u[4000:], y_val=y0[4000:], nonlinearity="linear")
-    wav = identify("narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None,
-                   u_val=u[4000:], y_val=y0[4000:], nonlinearity="wavelet")
+    lin = identify(
+        "narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None, u_val=u[4000:], y_val=y0[4000:], nonlinearity="linear"
+    )
+    wav = identify(
+        "narx", u=u[:4000], y=y[:4000], dt_s=0.01, decimate_to_hz=None, u_val=u[4000:], y_val=y0[4000:], nonlinearity="wavelet"
+    )
     assert wav.report.fit_percent_validation > lin.report.fit_percent_validation  # type: ignore[operator]
 
 

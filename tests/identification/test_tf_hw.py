@@ -34,7 +34,7 @@ MP_NUM = [225.0, 2250.0]
 
 def test_tf_recovers_minimum_phase_truth() -> None:
     u, y = _record(MP_NUM, DEN, 31)
-    model = identify("tf", u=u, y=y, dt_s=DT)
+    model = identify("tf", u=u, y=y, dt_s=DT, decimate_to_hz=200.0)  # the TF fit is scored at 200 Hz (see below)
     assert isinstance(model, TransferFunctionModel)
     assert model.is_minimum_phase and not model.report.warnings
     true_poles = np.sort_complex(np.roots(DEN))
@@ -53,7 +53,7 @@ def test_tf_recovers_minimum_phase_truth() -> None:
 @pytest.mark.parametrize("enforce", [True, False])
 def test_tf_flags_non_minimum_phase_truth(enforce: bool) -> None:
     u, y = _record([-225.0, 2250.0], DEN, 32)  # zero at +10 rad/s
-    model = identify("tf", u=u, y=y, dt_s=DT, enforce_minimum_phase=enforce)
+    model = identify("tf", u=u, y=y, dt_s=DT, decimate_to_hz=200.0, enforce_minimum_phase=enforce)
     assert any("non-minimum phase" in w for w in model.report.warnings)
     assert model.is_minimum_phase is enforce
     if enforce:
@@ -85,9 +85,10 @@ def test_hw_recovers_block_structure() -> None:
     y = y0 + 0.005 * rng.standard_normal(u.size)  # about 2 % of the output std
     # Held-out record: a fresh run from rest, so the free run starts from the same state.
     u_val = np.repeat(np.random.default_rng(42).uniform(-1.0, 1.0, 200), 8)
-    model = identify("hw", u=u, y=y, dt_s=0.01, decimate_to_hz=None,
-                     u_val=u_val, y_val=_hw_truth(u_val), nb=2, nf=2, nk=1)
+    model = identify("hw", u=u, y=y, dt_s=0.01, decimate_to_hz=None, u_val=u_val, y_val=_hw_truth(u_val), nb=3, nf=2, nk=1)
     assert isinstance(model, HammersteinWienerModel)
+    # MATLAB's nlhw orders: nb = 3 B coefficients (two zeros, the paper's model) after nk = 1
+    assert np.count_nonzero(model.b) == 3 and model.b[0] == 0.0
     assert model.report.fit_percent_validation >= 95.0  # type: ignore[operator]  # brief: >= 95 %
     # Unit-DC-gain linear block; poles near the truth (5 %, piecewise approximation).
     err = np.abs(np.sort_complex(model.poles) - np.sort_complex([0.8 - 0.2j, 0.8 + 0.2j]))

@@ -91,7 +91,9 @@ def test_review_regressions_on_config_paths_and_limits() -> None:
 def test_live_load_command_is_checked_against_the_dyno_envelope() -> None:
     from engine_core.live import LiveSession
 
-    s = LiveSession.start(parse_run_config({"kind": "live", "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 20.0}}}))
+    s = LiveSession.start(
+        parse_run_config({"kind": "live", "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 20.0}}})
+    )
     assert s.demand.load_torque_nm == 20.0  # the profile's value at t = 0 is the starting load
     with pytest.raises(ConfigError) as exc:
         s.command(load_torque_nm=120.0)

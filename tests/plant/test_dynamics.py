@@ -75,8 +75,13 @@ def test_mode_changes_are_bumpless() -> None:
 
 
 def test_setpoint_ramp_rate_is_respected() -> None:
-    res = _run({"duration_s": 3.0, "initial": {"throttle_deg": 5.0},
-                "dyno": {"ramp_rate_rpm_per_s": 500.0, "events": [{"time_s": 0.5, "setpoint_rpm": 2500.0}]}})
+    res = _run(
+        {
+            "duration_s": 3.0,
+            "initial": {"throttle_deg": 5.0},
+            "dyno": {"ramp_rate_rpm_per_s": 500.0, "events": [{"time_s": 0.5, "setpoint_rpm": 2500.0}]},
+        }
+    )
     sp = res.channels["speed_setpoint_rpm"]
     assert np.max(np.diff(sp)) <= 500.0 * 1e-3 + 1e-9
     assert sp[-1] == pytest.approx(2500.0)
@@ -84,18 +89,28 @@ def test_setpoint_ramp_rate_is_respected() -> None:
 
 
 def test_current_clamp_limits_dyno_torque() -> None:
-    res = _run({"duration_s": 2.0, "initial": {"throttle_deg": 10.0},
-                "throttle": {"type": "constant", "value_deg": 10.0},
-                "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 200.0}}})
+    res = _run(
+        {
+            "duration_s": 2.0,
+            "initial": {"throttle_deg": 10.0},
+            "throttle": {"type": "constant", "value_deg": 10.0},
+            "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 200.0}},
+        }
+    )
     assert np.max(np.abs(res.channels["dyno_current_a"])) <= 450.0 + 1e-6
     assert "current_clamp" in [e["kind"] for e in res.events]
 
 
 def test_torque_mode_steady_speed_balances_load() -> None:
     """Torque mode: the engine settles where T_e = load + B w (plant.md: 10 Nm load -> 3.44 deg at 2000 rpm)."""
-    res = _run({"duration_s": 20.0, "initial": {"throttle_deg": 3.44},
-                "throttle": {"type": "constant", "value_deg": 3.44},
-                "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 10.0}}})
+    res = _run(
+        {
+            "duration_s": 20.0,
+            "initial": {"throttle_deg": 3.44},
+            "throttle": {"type": "constant", "value_deg": 3.44},
+            "dyno": {"mode": "torque", "load": {"type": "constant", "torque_nm": 10.0}},
+        }
+    )
     ch = res.channels
     omega = ch["speed_rpm"][-1] * np.pi / 30.0
     assert ch["engine_torque_nm"][-1] == pytest.approx(ch["dyno_torque_nm"][-1] + 0.089 * omega, abs=0.1)

@@ -43,7 +43,9 @@ def test_min_off_must_be_positive() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(
-    bits=st.lists(st.sampled_from([0, L.FLAG_CURRENT_CLAMP, L.FLAG_VOLTAGE_CLAMP | L.FLAG_CURRENT_CLAMP]), min_size=1, max_size=400),
+    bits=st.lists(
+        st.sampled_from([0, L.FLAG_CURRENT_CLAMP, L.FLAG_VOLTAGE_CLAMP | L.FLAG_CURRENT_CLAMP]), min_size=1, max_size=400
+    ),
     cuts=st.lists(st.integers(min_value=1, max_value=399), max_size=8),
     min_off_s=st.sampled_from([0.0015, 0.01, 0.05]),
 )

@@ -35,8 +35,25 @@ def test_compiled_and_uncompiled_kernel_are_bit_identical() -> None:
         b = Bench(throttle_deg=5.0)
         out = np.empty((L.N_CHANNELS, n))
         t = b.tables
-        fn(b.state, b.buffer, t.constants, t.psi, t.c_ev, t.boost_pa, t.friction_base_pa, t.area_m2, t.turbo_decay, cmd,
-           np.ones(n, dtype=np.int64), np.full(n, 2000.0), np.zeros(n), np.zeros(n), np.zeros(n), out, 0)
+        fn(
+            b.state,
+            b.buffer,
+            t.constants,
+            t.psi,
+            t.c_ev,
+            t.boost_pa,
+            t.friction_base_pa,
+            t.area_m2,
+            t.turbo_decay,
+            cmd,
+            np.ones(n, dtype=np.int64),
+            np.full(n, 2000.0),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n),
+            out,
+            0,
+        )
         outs.append(out)
     assert np.array_equal(outs[0], outs[1])
 
@@ -55,8 +72,12 @@ def test_armature_shaft_zoh_matches_scipy_cont2discrete() -> None:
 
     p = BenchParams()
     d, s = p.dyno, p.shaft
-    a = np.array([[-d.armature_resistance_ohm / d.armature_inductance_h, -d.back_emf_constant_v_per_rad_s / d.armature_inductance_h],
-                  [d.torque_constant_nm_per_a / s.inertia_kgm2, -s.friction_nms_per_rad / s.inertia_kgm2]])
+    a = np.array(
+        [
+            [-d.armature_resistance_ohm / d.armature_inductance_h, -d.back_emf_constant_v_per_rad_s / d.armature_inductance_h],
+            [d.torque_constant_nm_per_a / s.inertia_kgm2, -s.friction_nms_per_rad / s.inertia_kgm2],
+        ]
+    )
     b = np.diag([1.0 / d.armature_inductance_h, 1.0 / s.inertia_kgm2])
     ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 2))), 1e-3, method="zoh")
     phi, gam = armature_shaft_zoh(p, 1e-3)
@@ -77,8 +98,18 @@ def test_kernel_tables_match_the_exact_functions() -> None:
     t = build_tables(p, LimitParams(), SensorParams())
     angles = np.linspace(0.0, 74.0, 7919)
     approx = np.interp(angles, np.linspace(0.0, 74.0, len(t.area_m2)), t.area_m2)
-    exact = np.array([exact_area(float(a), e.throttle_diameter_m, e.throttle_closed_angle_deg, e.throttle_discharge_coefficient,
-                                 e.throttle_leak_area_m2) for a in angles])
+    exact = np.array(
+        [
+            exact_area(
+                float(a),
+                e.throttle_diameter_m,
+                e.throttle_closed_angle_deg,
+                e.throttle_discharge_coefficient,
+                e.throttle_leak_area_m2,
+            )
+            for a in angles
+        ]
+    )
     assert np.max(np.abs(approx - exact)) < 1e-11  # m²; the smallest area is the 7 mm² leak
     flows = np.linspace(0.0, 0.39, 5003)
     tau = np.clip(0.6 * (0.05 / np.maximum(flows, 1e-6)) ** 0.7, 0.15, 2.5)

@@ -19,7 +19,12 @@ PLANT_MD_TORQUE_NM = {3.0: 23.1, 5.0: 49.6, 10.0: 95.0}
 
 def _held_run(throttle_deg: float, duration_s: float = 3.0):
     cfg = parse_run_config(
-        {"kind": "bench", "duration_s": duration_s, "initial": {"throttle_deg": throttle_deg}, "throttle": {"type": "constant", "value_deg": throttle_deg}}
+        {
+            "kind": "bench",
+            "duration_s": duration_s,
+            "initial": {"throttle_deg": throttle_deg},
+            "throttle": {"type": "constant", "value_deg": throttle_deg},
+        }
     )
     return simulate_bench(cfg)
 

@@ -33,7 +33,15 @@ def assert_error(resp, status: int, code: str, field: str | None) -> dict:
 
 
 def test_health_and_meta(client: TestClient) -> None:
-    assert client.get("/api/health").json() == {"status": "ok", "workers_ready": True, "active_jobs": 0, "live_sessions": 0}
+    health = client.get("/api/health").json()
+    assert {k: health[k] for k in ("status", "workers_ready", "active_jobs", "live_sessions", "failing")} == {
+        "status": "ok",
+        "workers_ready": True,
+        "active_jobs": 0,
+        "live_sessions": 0,
+        "failing": [],
+    }
+    assert [c["name"] for c in health["checks"]] == ["database", "data_dir", "workers"]  # details: test_faults.py
     meta = client.get("/api/meta").json()
     assert meta["run_kinds"] == list(RUN_KINDS)
     assert meta["channels"] == [{"name": n, "unit": u} for n, u in CHANNELS]
@@ -52,7 +60,13 @@ def test_create_get_list(client: TestClient) -> None:
     assert r.status_code == 201
     created = r.json()
     rid = created["id"]
-    assert created == {"id": rid, "kind": "bench", "status": "queued", "url": f"/api/runs/{rid}", "stream_url": f"/api/runs/{rid}/stream"}
+    assert created == {
+        "id": rid,
+        "kind": "bench",
+        "status": "queued",
+        "url": f"/api/runs/{rid}",
+        "stream_url": f"/api/runs/{rid}/stream",
+    }
     run = wait_terminal(client, rid)
     assert run["status"] == "succeeded"
     assert run["reason"] == ""
@@ -98,7 +112,11 @@ def test_list_filters_sort_pagination_and_annotation(client: TestClient) -> None
 
 
 def test_signals_decimation_keeps_peaks_and_exports(client: TestClient) -> None:
-    doc = {"kind": "bench", "duration_s": 4.0, "throttle": {"type": "steps", "initial_deg": 5.0, "steps": [[1.0, 15.0], [2.0, 5.0]]}}
+    doc = {
+        "kind": "bench",
+        "duration_s": 4.0,
+        "throttle": {"type": "steps", "initial_deg": 5.0, "steps": [[1.0, 15.0], [2.0, 5.0]]},
+    }
     rid = client.post("/api/runs", json=doc).json()["id"]
     assert wait_terminal(client, rid)["status"] == "succeeded"
     full = client.get(f"/api/runs/{rid}/signals", params={"channels": "engine_torque_nm", "max_points": 1_000_000}).json()
@@ -129,8 +147,13 @@ def test_signals_decimation_keeps_peaks_and_exports(client: TestClient) -> None:
 
 
 def test_rerun_reproduces_signals(client: TestClient) -> None:
-    doc = {"kind": "bench", "duration_s": 2.0, "seed": 11, "noise": {"speed_noise_rpm": 5.0, "flange_noise_nm": 1.0},
-           "throttle": {"type": "prbs", "offset_deg": 8.0, "amplitude_deg": 2.0, "seed": 3}}
+    doc = {
+        "kind": "bench",
+        "duration_s": 2.0,
+        "seed": 11,
+        "noise": {"speed_noise_rpm": 5.0, "flange_noise_nm": 1.0},
+        "throttle": {"type": "prbs", "offset_deg": 8.0, "amplitude_deg": 2.0, "seed": 3},
+    }
     first = client.post("/api/runs", json=doc).json()["id"]
     wait_terminal(client, first)
     client.patch(f"/api/runs/{first}", json={"label": "prbs 8 deg, renamed"})
@@ -154,7 +177,14 @@ def test_delete_run(client: TestClient) -> None:
 
 
 def test_models_empty(client: TestClient) -> None:
-    assert client.get("/api/models").json() == {"items": [], "total": 0, "limit": 50, "offset": 0}
+    assert client.get("/api/models").json() == {
+        "items": [],
+        "total": 0,
+        "has_more": False,
+        "next_cursor": None,
+        "limit": 50,
+        "offset": 0,
+    }
     assert_error(client.get("/api/models/nope"), 404, "not_found", "id")
 
 
@@ -167,23 +197,25 @@ def test_error_404_unknown_run(client: TestClient) -> None:
 
 
 def test_error_422_config_names_field_and_range(client: TestClient) -> None:
-    err = assert_error(client.post("/api/runs", json={"kind": "bench", "initial": {"throttle_deg": 120}}), 422, "invalid_config",
-                       "initial.throttle_deg")
+    err = assert_error(
+        client.post("/api/runs", json={"kind": "bench", "initial": {"throttle_deg": 120}}), 422, "invalid", "initial.throttle_deg"
+    )
     assert "90" in err["message"]
-    err = assert_error(client.post("/api/runs", json={"kind": "bench", "duration_s": 500}), 422, "invalid_config", "duration_s")
+    err = assert_error(client.post("/api/runs", json={"kind": "bench", "duration_s": 500}), 422, "invalid", "duration_s")
     assert "120" in err["message"]
-    assert_error(client.post("/api/runs", json={"duration_s": 1}), 422, "invalid_config", "kind")
-    err = assert_error(client.post("/api/runs", json={"kind": "warp"}), 422, "invalid_config", "kind")
+    assert_error(client.post("/api/runs", json={"duration_s": 1}), 422, "invalid", "kind")
+    err = assert_error(client.post("/api/runs", json={"kind": "warp"}), 422, "invalid", "kind")
     assert "bench" in err["message"]
-    assert_error(client.post("/api/runs", content=b"{not json", headers={"content-type": "application/json"}), 422, "invalid",
-                 "<body>")
+    assert_error(
+        client.post("/api/runs", content=b"{not json", headers={"content-type": "application/json"}), 422, "invalid", "<body>"
+    )
 
 
 def test_error_422_request_validation(client: TestClient) -> None:
-    err = assert_error(client.get("/api/runs", params={"limit": 0}), 422, "invalid_request", "limit")
+    err = assert_error(client.get("/api/runs", params={"limit": 0}), 422, "invalid", "limit")
     assert "1" in err["message"]
-    assert_error(client.get("/api/runs", params={"sort": "sideways"}), 422, "invalid_request", "sort")
-    assert_error(client.patch("/api/runs/x", json={"label": "a" * 500}), 422, "invalid_request", "label")
+    assert_error(client.get("/api/runs", params={"sort": "sideways"}), 422, "invalid", "sort")
+    assert_error(client.patch("/api/runs/x", json={"label": "a" * 500}), 422, "invalid", "label")
     rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2}).json()["id"]
     wait_terminal(client, rid)
     assert_error(client.get(f"/api/runs/{rid}/signals", params={"channels": "speed_rpm,warp_factor"}), 422, "invalid", "channels")
@@ -193,14 +225,15 @@ def test_error_409_state_conflicts(client: TestClient) -> None:
     rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2}).json()["id"]
     wait_terminal(client, rid)
     assert_error(client.post(f"/api/runs/{rid}/cancel"), 409, "conflict", "status")
-    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 10}), 409, "conflict", "kind")
-    assert_error(client.post(f"/api/runs/{rid}/lease"), 409, "conflict", "kind")
+    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 10}), 409, "wrong_kind", "kind")
+    assert_error(client.post(f"/api/runs/{rid}/lease"), 409, "wrong_kind", "kind")
 
 
 def test_error_413_oversized_body(client: TestClient, settings) -> None:
     big = json.dumps({"kind": "bench", "label": "x" * (settings.max_body_bytes + 10)})
-    assert_error(client.post("/api/runs", content=big, headers={"content-type": "application/json"}), 413, "payload_too_large",
-                 None)
+    assert_error(
+        client.post("/api/runs", content=big, headers={"content-type": "application/json"}), 413, "payload_too_large", None
+    )
 
 
 def test_live_session_in_process(client: TestClient) -> None:
@@ -216,17 +249,30 @@ def test_live_session_in_process(client: TestClient) -> None:
     assert_error(client.post(f"/api/runs/{rid}/lease"), 409, "conflict", "X-Lease-Token")  # someone else
     assert client.post(f"/api/runs/{rid}/lease", headers={"X-Lease-Token": lease["token"]}).json()["token"] == lease["token"]
     hdr = {"X-Lease-Token": lease["token"]}
-    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 95}, headers=hdr), 422, "invalid_request",
-                 "throttle_deg")
+    assert_error(client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 95}, headers=hdr), 422, "invalid", "throttle_deg")
     empty = client.post(f"/api/runs/{rid}/commands", json={}, headers=hdr)
     assert empty.status_code == 422 and "at least one of throttle_deg" in empty.json()["error"]["message"], empty.text
     d = client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 12.5}, headers=hdr).json()
-    assert d == {"throttle_deg": 12.5, "dyno_mode": "speed", "setpoint_rpm": 2000.0, "load_torque_nm": 0.0}
-    assert client.get(f"/api/runs/{rid}").json()["live"] == {"lease_held": True, "demand": d}
+    assert {k: d[k] for k in ("throttle_deg", "dyno_mode", "setpoint_rpm", "load_torque_nm", "engine_mode")} == {
+        "throttle_deg": 12.5,
+        "dyno_mode": "speed",
+        "setpoint_rpm": 2000.0,
+        "load_torque_nm": 0.0,
+        "engine_mode": "throttle",
+    }
+    assert d["engine_torque_nm"] > 0.0  # the n/T set-point follows the engine's torque, for a bumpless switch
+    assert client.get(f"/api/runs/{rid}").json()["live"] == {
+        "lease_held": True,
+        "demand": d,
+        "state": "running",
+        "lease_holder": "local",
+    }
     assert client.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
     run = wait_terminal(client, rid)
-    assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator")
-    assert [e["message"] for e in run["events"] if e["kind"] == "command"] == ["operator: throttle 5 -> 12.5 deg"]
+    assert run["status"] == "stopped" and run["reason"].startswith("stopped by local")
+    assert [e["message"] for e in run["events"] if e["kind"] == "command"] == [
+        "local: throttle 5 -> 12.5 deg"
+    ]  # the user who sent it
     sig = client.get(f"/api/runs/{rid}/signals", params={"channels": "throttle_command_deg"}).json()
     assert sig["source"] == "stored" and sig["n_samples"] == run["n_samples"] > 0, (run, sig)
 
@@ -245,9 +291,28 @@ def test_live_session_stops_once_nobody_holds_the_lease(tmp_path) -> None:
         t_left = time.monotonic()  # the client goes away; the lease lapses after 0.4 s, the stop 1 s later
         run = wait_terminal(c, rid, timeout_s=10)
         assert 1.0 < time.monotonic() - t_left < 5.0
-        assert run["status"] == "succeeded" and "no client held the control lease for 1 s" in run["reason"], run["reason"]
+        assert run["status"] == "unattended" and "no client held the control lease for 1 s" in run["reason"], run["reason"]
         assert [e["kind"] for e in run["events"]].count("unattended_stop") == 1
         assert run["n_samples"] > 0
+
+
+def test_an_expired_lease_renewed_with_its_own_token_keeps_it(tmp_path) -> None:
+    """Two renewals of one console that cross after the lease lapsed (the page and its session bar)
+    both succeed with the same token; once another client took the lapsed lease, the old token is refused."""
+    settings = Settings(data_dir=tmp_path / "data", max_workers=1, warm_up=False, live_lease_s=0.3, live_unattended_stop_s=30.0)
+    with TestClient(create_app(settings)) as c:
+        rid = c.post("/api/runs", json={"kind": "live", "realtime_factor": 1.0, "max_duration_s": 60}).json()["id"]
+        token = c.post(f"/api/runs/{rid}/lease").json()["token"]
+        time.sleep(0.5)  # lapsed
+        again = [c.post(f"/api/runs/{rid}/lease", headers={"X-Lease-Token": token}) for _ in range(2)]
+        assert [r.status_code for r in again] == [200, 200]
+        assert {r.json()["token"] for r in again} == {token}
+        time.sleep(0.5)  # lapsed again, and another client takes it
+        other = c.post(f"/api/runs/{rid}/lease").json()["token"]
+        assert other != token
+        refused = c.post(f"/api/runs/{rid}/lease", headers={"X-Lease-Token": token})
+        assert refused.status_code == 409 and refused.json()["error"]["field"] == "X-Lease-Token"
+        assert c.post(f"/api/runs/{rid}/stop", headers={"X-Lease-Token": other}).status_code == 202
 
 
 def test_openapi_documents_the_real_error_body(client: TestClient) -> None:
@@ -273,4 +338,25 @@ def test_cancel_ends_a_live_session_as_a_cancel_not_an_emergency_stop(client: Te
     assert client.post(f"/api/runs/{rid}/cancel").json() == {"id": rid, "status": "cancelling"}  # a cancel does not
     run = wait_terminal(client, rid)
     assert run["status"] == "cancelled" and run["reason"].startswith("cancelled by request at"), run["reason"]
-    assert [e["kind"] for e in run["events"]] == ["cancelled"]
+    assert [e["kind"] for e in run["events"] if e["kind"] != "state"] == ["cancelled"]
+    assert [(t["from_state"], t["to_state"]) for t in run["summary"]["transitions"]] == [
+        ("starting", "running"),
+        ("running", "ended"),
+    ]
+
+
+def test_stream_hello_tells_the_runs_real_status(client: TestClient) -> None:
+    """The stream's hello carries the stored status: a queued run says queued, not running."""
+    from tests.server.conftest import wait_for
+
+    first = client.post("/api/runs", json={"kind": "bench", "duration_s": 100.0}).json()["id"]
+    second = client.post("/api/runs", json={"kind": "bench", "duration_s": 100.0}).json()["id"]  # one worker: queued
+    try:
+        wait_for(lambda: client.get(f"/api/runs/{first}").json()["status"] == "running", what="first run running")
+        for run_id, status in ((second, "queued"), (first, "running")):
+            with client.websocket_connect(f"/api/runs/{run_id}/stream") as ws:
+                hello = ws.receive_json()
+                assert hello["type"] == "hello" and hello["status"] == status, hello
+    finally:
+        for run_id in (second, first):
+            client.post(f"/api/runs/{run_id}/cancel")

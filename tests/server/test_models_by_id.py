@@ -8,8 +8,10 @@ from tests.server.conftest import wait_terminal
 
 
 def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
-    r = client.post("/api/runs", json={"kind": "identification", "methods": ["ss", "hw"], "validation": ["steps"],
-                                       "excitation": {"duration_s": 10.0}})
+    r = client.post(
+        "/api/runs",
+        json={"kind": "identification", "methods": ["ss", "hw"], "validation": ["steps"], "excitation": {"duration_s": 10.0}},
+    )
     assert r.status_code == 201, r.text
     run = wait_terminal(client, r.json()["id"], timeout_s=120.0)
     assert run["status"] == "succeeded", run["reason"]
@@ -18,7 +20,9 @@ def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
     detail = client.get(f"/api/models/{models[0]['id']}").json()
     assert detail["data"]["model"]["method"] == detail["data"]["method"] == models[0]["name"].split(" ")[0]
     # Signals of a non-bench kind: its own channels, with units from their names.
-    sig = client.get(f"/api/runs/{run['id']}/signals", params={"channels": "torque_reconstructed_nm,ss_simulated_nm", "max_points": 500}).json()
+    sig = client.get(
+        f"/api/runs/{run['id']}/signals", params={"channels": "torque_reconstructed_nm,ss_simulated_nm", "max_points": 500}
+    ).json()
     assert sig["units"] == {"torque_reconstructed_nm": "Nm", "ss_simulated_nm": "Nm"}
     listed = {c["name"]: c["unit"] for c in client.get(f"/api/runs/{run['id']}").json()["channels"]}
     assert listed["torque_reconstructed_nm"] == "Nm" and listed["speed_error_rpm"] == "rpm" and "time_s" not in listed
@@ -38,6 +42,10 @@ def test_identify_then_validate_stored_models_by_id(client: TestClient) -> None:
         ({"model_ids": [ss_id], "throttle_deg": 10.0}, "throttle_deg"),  # they were identified at 5 deg
         ({"model_ids": [ss_id], "speed_rpm": 2500.0}, "model_ids.0"),  # and at 2000 rpm
         ({"models": [{"method": "ss", "model": {}}]}, "models"),  # embedded documents are the server's job
+        (
+            {"model_ids": [next(m["id"] for m in models if m["name"].startswith("hw"))]},
+            "kp_deg_per_nm",
+        ),  # the PI is tuned on an SS model
     ):
         r = client.post("/api/runs", json={"kind": "validation", "sequences": ["63_64_nm"], **doc})
         assert r.status_code == 422 and r.json()["error"]["field"] == field, (doc, r.text)
@@ -67,7 +75,11 @@ def test_cruise_reuses_the_models_of_an_earlier_cruise_run_by_id(client: TestCli
     models = listing["items"]
     assert len(models) == 4 and listing["limit"] == 50 and listing["offset"] == 0  # SS and TF at 3 and 5 deg
     assert sorted((m["method"], m["throttle_deg"], m["speed_rpm"]) for m in models) == [
-        ("ss", 3.0, 2000.0), ("ss", 5.0, 2000.0), ("tf", 3.0, 2000.0), ("tf", 5.0, 2000.0)]
+        ("ss", 3.0, 2000.0),
+        ("ss", 5.0, 2000.0),
+        ("tf", 3.0, 2000.0),
+        ("tf", 5.0, 2000.0),
+    ]
     tf_only = client.get("/api/models", params={"run_id": first["id"], "method": "tf"}).json()
     assert tf_only["total"] == 2 and {m["method"] for m in tf_only["items"]} == {"tf"}
     r = client.post("/api/runs", json={**doc, "model_ids": [m["id"] for m in models]})

@@ -41,8 +41,9 @@ def test_same_origin_allowed_origin_and_originless_requests_pass(app_client: Tes
 
 
 def test_cross_site_websocket_is_refused_before_accept(app_client: TestClient) -> None:
-    with pytest.raises(WebSocketDisconnect) as exc, app_client.websocket_connect(
-        "/api/runs/abc/stream", headers={"Origin": "http://evil.example"}
+    with (
+        pytest.raises(WebSocketDisconnect) as exc,
+        app_client.websocket_connect("/api/runs/abc/stream", headers={"Origin": "http://evil.example"}),
     ):
         pass
     assert exc.value.code == 1008
@@ -61,5 +62,10 @@ def test_cross_site_websocket_is_refused_before_accept(app_client: TestClient) -
 )
 def test_origin_matching_rules(origin: str, host: str, passes: bool) -> None:
     guard = OriginGuard(app=None)  # type: ignore[arg-type]
-    scope = {"type": "http", "method": "POST", "scheme": "http", "headers": [(b"origin", origin.encode()), (b"host", host.encode())]}
+    scope = {
+        "type": "http",
+        "method": "POST",
+        "scheme": "http",
+        "headers": [(b"origin", origin.encode()), (b"host", host.encode())],
+    }
     assert (guard.refused(scope) is None) is passes

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import datetime as dt
 
+import pytest
 from fastapi.testclient import TestClient
 
 from server.services import ListQuery
 from tests.server.conftest import wait_terminal
 
 
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)  # FastReader is SQLite-only
 def test_fast_reads_match_orm_reads(client: TestClient) -> None:
-    ids = [client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2, "label": f"a_b%{i}"}).json()["id"] for i in range(12)]
+    ids = [
+        client.post("/api/runs", json={"kind": "bench", "duration_s": 0.2, "label": f"a_b%{i}"}).json()["id"] for i in range(12)
+    ]
     client.patch(f"/api/runs/{ids[3]}", json={"notes": "Sweep 100%"})
     for rid in ids:  # settled, so both paths read the same state
         wait_terminal(client, rid)
@@ -20,9 +24,16 @@ def test_fast_reads_match_orm_reads(client: TestClient) -> None:
     assert fast is not None
     now = dt.datetime.now(dt.UTC)
     queries = [
-        ListQuery(), ListQuery(q="B%1"), ListQuery(q="sweep"), ListQuery(q="_"), ListQuery(sort="duration", limit=5, offset=2),
-        ListQuery(sort="-wall_duration"), ListQuery(status="queued"), ListQuery(kind="bench", created_after=now - dt.timedelta(minutes=1)),
-        ListQuery(created_before=now), ListQuery(created_after=now + dt.timedelta(minutes=1)),
+        ListQuery(),
+        ListQuery(q="B%1"),
+        ListQuery(q="sweep"),
+        ListQuery(q="_"),
+        ListQuery(sort="duration", limit=5, offset=2),
+        ListQuery(sort="-wall_duration"),
+        ListQuery(status="queued"),
+        ListQuery(kind="bench", created_after=now - dt.timedelta(minutes=1)),
+        ListQuery(created_before=now),
+        ListQuery(created_after=now + dt.timedelta(minutes=1)),
     ]
 
     def both(call):  # fast path, then the ORM path (fresh cache generation for each)
@@ -37,9 +48,9 @@ def test_fast_reads_match_orm_reads(client: TestClient) -> None:
         return a, b
 
     for q in queries:
-        a, b = both(lambda q=q: service.list_json(q))
+        a, b = both(lambda q=q: service.history.list_json(q))
         assert a == b, q
     for rid in ids[:3]:
-        a, b = both(lambda rid=rid: service.get_json(rid))
+        a, b = both(lambda rid=rid: service.history.get_json(rid))
         assert a == b
     assert client.get("/api/runs", params={"limit": 1}).json()["items"][0]["created_at"].endswith("Z")

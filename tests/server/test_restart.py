@@ -74,3 +74,24 @@ def test_a_live_session_checkpoint_survives_sigkill(tmp_path: Path) -> None:
         assert sig_doc["source"] == "stored" and len(sig_doc["channels"]["speed_rpm"]) > 10
     finally:
         stop_server(proc)
+
+
+def test_a_graceful_shutdown_stores_running_jobs_as_shutdown_not_cancelled(tmp_path: Path) -> None:
+    """Ctrl+C (or docker stop) ends a running batch job as ``shutdown``: nobody cancelled it."""
+    data = tmp_path / "data"
+    env = {"ENGINEBENCH_JOB_MAX_REALTIME_FACTOR": "20", "ENGINEBENCH_MAX_WORKERS": "1"}
+    proc, base = start_server(data, env=env)
+    try:
+        with httpx.Client(base_url=base, timeout=10) as http:
+            long = http.post("/api/runs", json={"kind": "bench", "duration_s": 600.0}).json()["id"]
+            wait_for(lambda: http.get(f"/api/runs/{long}").json()["status"] == "running", what="long job running")
+    finally:
+        stop_server(proc)
+    proc, base = start_server(data, env=env)
+    try:
+        with httpx.Client(base_url=base, timeout=10) as http:
+            run = http.get(f"/api/runs/{long}").json()
+            assert run["status"] == "shutdown", run
+            assert run["reason"].startswith("the server shut down") and "by request" not in run["reason"]
+    finally:
+        stop_server(proc)

@@ -86,22 +86,32 @@ def test_live_session_commands_and_trip(live_server: str) -> None:
 
             recv_until(lambda m: m["type"] == "frame")
             # torque mode with a light load and more throttle: the engine visibly speeds up
-            r = http.post(f"/api/runs/{rid}/commands", json={"dyno_mode": "torque", "load_torque_nm": 20.0, "throttle_deg": 8.0},
-                          headers=hdr)
+            r = http.post(
+                f"/api/runs/{rid}/commands",
+                json={"dyno_mode": "torque", "load_torque_nm": 20.0, "throttle_deg": 8.0},
+                headers=hdr,
+            )
             assert r.status_code == 200, r.text
             recv_until(lambda m: m["type"] == "frame" and m["channels"]["speed_rpm"][-1] > 2300)
             assert any(m["type"] == "event" and m["kind"] == "command" for m in msgs)
             # dyno off + wide throttle: overspeed warning, then the trip, in the simulation loop
-            r = http.post(f"/api/runs/{rid}/commands", json={"dyno_mode": "off", "throttle_deg": 30.0}, headers=hdr)
+            r = http.post(
+                f"/api/runs/{rid}/commands", json={"dyno_mode": "off", "throttle_deg": 30.0, "confirm": True}, headers=hdr
+            )
             assert r.status_code == 200
+            recv_until(lambda m: m["type"] == "event" and m["kind"] == "trip", timeout_s=20)
+            # the safe state: the session lives on, recording the coast-down, until the operator ends it
+            assert http.get(f"/api/runs/{rid}/live").json()["state"] == "safe"
+            assert http.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
             recv_until(lambda m: m["type"] == "end", timeout_s=20)
+        alarms = [(m["limit"], m["level"]) for m in msgs if m["type"] == "event" and m["kind"] == "alarm"]
         kinds = [m.get("kind") for m in msgs if m["type"] == "event"]
-        assert "overspeed_warning" in kinds and "trip" in kinds
-        assert kinds.index("overspeed_warning") < kinds.index("trip")
+        assert alarms[:2] == [("overspeed", "warning"), ("overspeed", "trip")]
+        assert kinds.index("alarm") < kinds.index("trip")
         assert msgs[-1] == {"type": "end", "status": "tripped"}
         run = wait_terminal(http, rid)
         assert run["status"] == "tripped" and "overspeed trip" in run["reason"]
-        assert {"trip", "overspeed_warning", "command"} <= {e["kind"] for e in run["events"]}
+        assert {"trip", "alarm", "command"} <= {e["kind"] for e in run["events"]}
         sig = http.get(f"/api/runs/{rid}/signals", params={"channels": "speed_rpm", "max_points": 1_000_000}).json()
         assert sig["source"] == "stored" and sig["n_samples"] == run["n_samples"] > 500
         assert max(sig["channels"]["speed_rpm"]) > 5500

@@ -7,6 +7,7 @@ needs no CDN) and collects console errors and page errors; a test fails if any w
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -59,13 +60,31 @@ def screenshots() -> Path:
     return SCREENSHOTS
 
 
+_LEASE_URL = re.compile(r"/api/runs/[0-9a-f-]+/lease$")
+
+
+def _lease_race(text: str, url: str) -> bool:
+    """A lease renewal answered 409 because the session ended by itself while it was in flight.
+
+    The server is right to refuse it (the session is gone) and the page handles it (it stops
+    renewing), but Chromium logs every 4xx; only this one message on a lease URL is let through.
+    """
+    return "status of 409" in text and bool(_LEASE_URL.search(urlparse(url).path))
+
+
 class PageErrors(list[str]):
     def check(self) -> None:
         assert not self, "browser console errors:\n" + "\n".join(self)
 
 
-def _guarded_page(browser: Browser, base_url: str, width: int, height: int) -> tuple[Page, PageErrors, list[str]]:
-    context = browser.new_context(viewport={"width": width, "height": height}, base_url=base_url, accept_downloads=True)
+def _guarded_page(
+    browser: Browser, base_url: str, width: int, height: int, *, bypass_csp: bool = True
+) -> tuple[Page, PageErrors, list[str]]:
+    # Playwright's wait_for_function compiles its string with eval, which the app's CSP (no 'unsafe-eval')
+    # refuses; these tests bypass the CSP for that reason only. test_auth_pages.py runs the pages under it.
+    context = browser.new_context(
+        viewport={"width": width, "height": height}, base_url=base_url, accept_downloads=True, bypass_csp=bypass_csp
+    )
     page = context.new_page()
     errors = PageErrors()
     blocked: list[str] = []
@@ -79,12 +98,19 @@ def _guarded_page(browser: Browser, base_url: str, width: int, height: int) -> t
             route.abort()
 
     page.route("**/*", guard)
-    page.on("console", lambda msg: errors.append(f"console.{msg.type}: {msg.text}") if msg.type == "error" else None)
+    page.on(
+        "console",
+        lambda msg: (
+            errors.append(f"console.{msg.type}: {msg.text} ({msg.location.get('url', '')})")
+            if msg.type == "error" and not _lease_race(msg.text, msg.location.get("url", ""))
+            else None
+        ),
+    )
     page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))
     page.on(
         "response",
         lambda r: (
-            errors.append(f"DEBUG {r.status} {r.request.method} {r.url}")
+            errors.append(f"DEBUG {r.status} {r.request.method} {r.url} {r.request.post_data} -> {r.text()}")
             if r.status >= 400 and os.environ.get("EB_DEBUG")
             else None
         ),

@@ -8,7 +8,7 @@ import httpx
 import pytest
 from playwright.sync_api import expect
 
-TIMEOUT_MS = 20_000
+TIMEOUT_MS = 45_000  # a wait, not a timing: a loaded 2-core machine (load 25 in one CI run) needed more than 20 s to load a page
 
 
 def shot(page, screenshots, name: str) -> None:
@@ -79,47 +79,76 @@ def test_live_session_throttle_moves_speed(page_and_errors, screenshots):
     expect(page.locator("#estop")).to_be_enabled()
     first_points = page.evaluate("window.stats.chartPoints()[0]")
     speed0 = page.evaluate("window.stats.speed")
-    # let the dyno absorb a fixed load and open the throttle: the engine accelerates
+    # let the dyno absorb a fixed load and open the throttle: the engine accelerates (to ~3000 rpm, well
+    # inside the dyno's 96 V envelope: 10 Nm at 14 deg would run it past 3600 rpm into a dyno-voltage trip)
     page.select_option("#mode-select", "torque")
-    page.fill("#load-input", "10")
+    page.fill("#load-input", "40")
     page.click("#apply-load")
-    page.fill("#throttle-input", "14")
+    page.fill("#throttle-input", "8")
     page.press("#throttle-input", "Enter")
     page.wait_for_function(f"Math.abs(window.stats.speed - {speed0}) > 150", timeout=TIMEOUT_MS)
     page.wait_for_function(f"window.stats.chartPoints()[0] > {first_points}", timeout=TIMEOUT_MS)
     assert page.locator("#sb-mode").inner_text() == "torque"
     # zoom pauses the charts; Live resumes them
-    page.evaluate("Plotly.relayout(document.getElementById('chart-speed'), {'xaxis.range': [0, 1]})")
+    page.evaluate("Plotly.relayout(document.getElementById('chart-0'), {'xaxis.range': [0, 1]})")
     expect(page.locator("#charts-live")).to_be_visible()
     shot(page, screenshots, "bench-live-running")
     page.click("#charts-live")
     expect(page.locator("#charts-live")).to_be_hidden()
     # slider nudges via keyboard shortcut
     page.locator("body").press("]")
-    page.wait_for_function("Number(document.getElementById('throttle-slider').value) === 15", timeout=TIMEOUT_MS)
-    # Esc is the emergency stop
+    page.wait_for_function("Number(document.getElementById('throttle-slider').value) === 9", timeout=TIMEOUT_MS)
+    # Esc is the emergency stop: the safe state, recorded, until the operator ends the session
     page.keyboard.press("Escape")
-    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
-    expect(page.locator("#session-info")).to_contain_text("cancelled")
+    page.wait_for_function("window.stats.state === 'safe'", timeout=TIMEOUT_MS)
+    expect(page.locator("#safe-panel")).to_contain_text("EMERGENCY STOP")
     shot(page, screenshots, "bench-live-estopped")
+    page.click("#live-stop")
+    page.wait_for_function("window.stats.status === 'e_stopped'", timeout=TIMEOUT_MS)
+    expect(page.locator("#session-info")).to_contain_text("e_stopped")
 
 
-def test_overspeed_trip_must_be_acknowledged(page_and_errors, screenshots):
-    page, _ = page_and_errors
-    start_live_session(page, realtime_factor=4)
-    page.select_option("#mode-select", "off")
-    page.fill("#throttle-input", "30")
-    page.press("#throttle-input", "Enter")
-    modal = page.locator("#trip-modal")
-    expect(modal).to_be_visible(timeout=TIMEOUT_MS)
-    expect(page.locator("#banner")).to_contain_text("OVERSPEED TRIP")
-    expect(page.locator("#live-start")).to_be_disabled()
-    shot(page, screenshots, "bench-trip")
-    page.click("#trip-ack")
-    expect(modal).to_have_count(0)
-    expect(page.locator("#banner")).to_be_hidden()
-    expect(page.locator("#live-start")).to_be_enabled()
-    assert page.evaluate("window.stats.status") == "tripped"
+def test_trip_alarm_list_coast_down_acknowledge_and_reset(page_and_errors, wide_page, server, screenshots):
+    for page, suffix in ((page_and_errors[0], "1280"), (wide_page[0], "1920")):
+        start_live_session(page, realtime_factor=4)
+        rid = page.evaluate("window.stats.runId")
+        page.select_option("#mode-select", "off")
+        page.click("#interlock-confirm")  # the dyno absorbs ~30 Nm: unloading it needs the operator's confirmation
+        page.fill("#throttle-input", "30")
+        page.press("#throttle-input", "Enter")
+        page.wait_for_function("window.stats.state === 'safe'", timeout=TIMEOUT_MS)
+        expect(page.locator("#banner")).to_contain_text("SAFE STATE")
+        expect(page.locator("#safe-panel")).to_contain_text("overspeed trip")
+        expect(page.locator("#alarm-list tbody tr.lvl-trip")).to_have_count(1)
+        expect(page.locator("#alarm-list tbody tr.lvl-warning").first).to_contain_text("overspeed")
+        expect(page.locator("#sess-state")).to_contain_text("SAFE STATE")
+        expect(page.locator("#throttle-input")).to_be_disabled()  # no commands in the safe state
+        # the coast-down keeps recording: the speed falls below the trip level while still in the safe state
+        page.wait_for_function("window.stats.speed !== null && window.stats.speed < 2000", timeout=TIMEOUT_MS)
+        shot(page, screenshots, f"bench-alarms-{suffix}")
+        page.click("#live-reset")  # enabled once the coast-down tail is recorded (10 s at 4x: 2.5 s)
+        page.wait_for_function("window.stats.state === 'running'", timeout=TIMEOUT_MS)
+        # the reset puts the dyno in speed control with the throttle closed: the controls say so, not "off"
+        expect(page.locator("#mode-select")).to_have_value("speed")
+        expect(page.locator("#throttle-input")).to_have_value("0")
+        expect(page.locator("#alarm-list tbody tr.unacked")).to_have_count(0)
+        expect(page.locator("#banner")).to_be_hidden()
+        expect(page.locator("#throttle-input")).to_be_enabled()
+        # near the 1000 rpm safe speed 6 deg would be more torque than the dyno's 450 A can absorb (a dyno_current trip)
+        page.fill("#throttle-input", "3")
+        page.press("#throttle-input", "Enter")
+        frames = page.evaluate("window.stats.frames")
+        page.wait_for_function(f"window.stats.frames > {frames + 3}", timeout=TIMEOUT_MS)
+        shot(page, screenshots, f"bench-reset-{suffix}")
+        page.click("#live-stop")
+        page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
+        run = wait_run_done(server, rid)
+        assert run["status"] == "stopped"
+        assert [a["level"] for a in run["summary"]["alarms"]][:2] == ["warning", "trip"]
+        reset_s = next(
+            t["time_s"] for t in run["summary"]["transitions"] if (t["from_state"], t["to_state"]) == ("safe", "running")
+        )
+        assert all(a["acknowledged_by"] == "local" for a in run["summary"]["alarms"] if a["time_s"] <= reset_s)
 
 
 def test_batch_run_shows_summary(page_and_errors, screenshots):
@@ -200,6 +229,22 @@ def test_history_compare_and_export(page_and_errors, server, screenshots):
         "document.getElementById('cmp-dyno_current_a') && document.getElementById('cmp-dyno_current_a').data.length === 2",
         timeout=TIMEOUT_MS,
     )
+    # one x zoom for all charts
+    page.evaluate("Plotly.relayout(document.getElementById('cmp-speed_rpm'), {'xaxis.range': [0.5, 1.5]})")
+    page.wait_for_function(
+        "(document.getElementById('cmp-dyno_current_a').layout.xaxis.range || [])[0] === 0.5", timeout=TIMEOUT_MS
+    )
+    # the difference trace: run B minus run A on the right axis
+    page.check("#compare-diff")
+    page.wait_for_function("window.compareView.loaded && window.compareView.diff", timeout=TIMEOUT_MS)
+    traces = page.evaluate("document.getElementById('cmp-engine_torque_nm').data.map(t => [t.name, t.yaxis || 'y'])")
+    assert len(traces) == 3 and traces[2][1] == "y2" and " − " in traces[2][0]
+    # 9 deg against 5 deg: the difference of engine torque is positive once both have settled
+    diff_late = page.evaluate(
+        "(() => { const y = document.getElementById('cmp-engine_torque_nm').data[2].y;"
+        " return y.slice(Math.floor(y.length / 2)).filter(Number.isFinite); })()"
+    )
+    assert diff_late and min(diff_late) > 5.0
     shot(page, screenshots, "compare")
     # deep link + reload restores the view
     page.reload()
@@ -207,6 +252,24 @@ def test_history_compare_and_export(page_and_errors, server, screenshots):
         "window.compareView && window.compareView.loaded && window.compareView.channels.includes('dyno_current_a')",
         timeout=TIMEOUT_MS,
     )
+
+
+def test_compare_runs_of_a_kind_without_bench_channels(page_and_errors, server):
+    """Two identification runs: their own channels (the reconstructed torque) are offered and drawn."""
+    page, _ = page_and_errors
+    ids = []
+    for thr in (5.0, 6.0):
+        doc = {"kind": "identification", "throttle_deg": thr, "methods": ["ss"], "validation": ["chirp"]}
+        r = httpx.post(f"{server}/api/runs", json=doc)
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+    for i in ids:
+        assert wait_run_done(server, i, timeout_s=90)["status"] == "succeeded"
+    page.goto(f"/#/compare?ids={','.join(ids)}&ch=torque_reconstructed_nm")
+    page.wait_for_function("window.compareView && window.compareView.loaded", timeout=TIMEOUT_MS)
+    lengths = page.evaluate("document.getElementById('cmp-torque_reconstructed_nm').data.map(t => t.x.length)")
+    assert len(lengths) == 2 and min(lengths) > 100
+    assert page.locator("#ch-torque_reconstructed_nm").is_checked()
 
 
 @pytest.mark.parametrize("route", ["#/runs/doesnotexist", "#/nowhere"])
@@ -237,7 +300,7 @@ def test_console_takes_over_a_session_it_did_not_start(page_and_errors, server, 
     speed = page.evaluate("window.stats.speed")
     assert abs(speed - 2000.0) < 50.0, speed
     page.click("#live-stop")
-    assert wait_run_done(server, rid)["status"] == "succeeded"
+    assert wait_run_done(server, rid)["status"] == "stopped"
 
 
 def test_stale_invalid_setpoint_does_not_block_a_new_session(page_and_errors):
@@ -246,13 +309,13 @@ def test_stale_invalid_setpoint_does_not_block_a_new_session(page_and_errors):
     page.fill("#setpoint-input", "-100")
     page.press("#setpoint-input", "Enter")  # refused next to the field, never sent
     page.select_option("#mode-select", "torque")
-    page.keyboard.press("Escape")
-    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
+    page.click("#live-stop")
+    page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
     page.click("#live-start")
     page.wait_for_function("window.stats.status === 'running' && window.stats.frames >= 2", timeout=TIMEOUT_MS)
     expect(page.locator("#session-msg")).to_have_text("")
-    page.keyboard.press("Escape")
-    page.wait_for_function("window.stats.status === 'cancelled'", timeout=TIMEOUT_MS)
+    page.click("#live-stop")
+    page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
 
 
 def test_phone_width_pages_do_not_scroll_sideways(phone_page, screenshots):
@@ -280,7 +343,9 @@ def test_run_view_actions_for_live_and_finished_runs(page_and_errors, server):
         page.click("#run-stop")
     assert resp.value.status == 202, resp.value.text()
     run = wait_run_done(server, rid)
-    assert run["status"] == "succeeded" and run["reason"].startswith("stopped by the operator"), run["reason"]
+    assert run["status"] == "stopped" and run["reason"].startswith("stopped by local"), run[
+        "reason"
+    ]  # nobody held the lease: the person (auth off: local)
     expect(page.locator("#run-stop")).to_be_hidden(timeout=TIMEOUT_MS)
     # a finished run can be deleted, after a confirmation
     page.once("dialog", lambda d: d.accept())

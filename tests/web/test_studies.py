@@ -6,13 +6,14 @@ numbers and plots are rendered (and, where the paper publishes figures, shown be
 
 from __future__ import annotations
 
+import math
 import re
 import time
 
 from playwright.sync_api import expect
 
 RUN_TIMEOUT_MS = 90_000
-TIMEOUT_MS = 20_000
+TIMEOUT_MS = 45_000  # a wait, not a timing: a loaded 2-core machine (load 25 in one CI run) needed more than 20 s to load a page
 NUM = re.compile(r"^-?\d+(\.\d+)?$")
 
 
@@ -21,11 +22,11 @@ def shot(page, screenshots, name: str) -> None:
     page.screenshot(path=str(screenshots / f"{name}.png"), full_page=True)
 
 
-def wait_results(page) -> str:
+def wait_results(page, timeout_ms: float = RUN_TIMEOUT_MS) -> str:
     page.wait_for_function(
         "window.kindView && window.kindView.status === 'succeeded' && window.studyView && window.studyView.rendered"
         " && window.studyView.id === window.kindView.runId",
-        timeout=RUN_TIMEOUT_MS,
+        timeout=timeout_ms,
     )
     return page.evaluate("window.kindView.runId")
 
@@ -41,7 +42,9 @@ def fill(page, path: str, value: str) -> None:
 def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     page, errors = page_and_errors
     page.goto("/#/identify")
-    page.wait_for_function("window.kindView && window.kindView.page === 'identify' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        "window.kindView && window.kindView.page === 'identify' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS
+    )
     # live validation: the sweep must stay below 0.4 x the decimation rate
     end_hz = page.locator("[data-field='excitation.end_hz']")
     end_hz.locator("input").fill("45")
@@ -91,13 +94,17 @@ def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     # the run view (history deep link) renders the same panels
     page.evaluate("window.studyView = null")  # the kind page showed this run too: wait for the run view's own render
     page.goto(f"/#/runs/{run_id}")
-    page.wait_for_function(f"window.studyView && window.studyView.id === {run_id!r} && window.studyView.rendered", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        f"window.studyView && window.studyView.id === {run_id!r} && window.studyView.rendered", timeout=TIMEOUT_MS
+    )
     expect(page.locator("#model-board tbody tr")).to_have_count(4)
     assert n_traces(page, "plot-ident-est") == 5
     shot(page, screenshots, "run-view-identification")
     # "Validate these models" opens Validate with this run's SS / NARX / HW models picked
     page.click("#validate-these")
-    page.wait_for_function("window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        "window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS
+    )
     expect(page.locator("[data-field='model_source'] select")).to_have_value("stored")
     picked = page.locator("[data-field='model_ids'] tbody input:checked")
     expect(picked).to_have_count(3)
@@ -110,7 +117,6 @@ def test_validation_rmse_table(page_and_errors, screenshots):
     page.wait_for_function("window.kindView && window.kindView.page === 'validate'", timeout=TIMEOUT_MS)
     fill(page, "label", "ui validation")
     page.uncheck("[data-field='methods'] input[value='narx']")
-    page.uncheck("[data-field='sequences'] input[value='full_range']")
     page.uncheck("[data-field='sequences'] input[value='63_64_nm']")
     steps = page.locator("[data-field='user_steps']")
     steps.locator(".pair-add").click()
@@ -136,17 +142,36 @@ def test_validation_rmse_table(page_and_errors, screenshots):
     cells.nth(3).fill("66")
     page.click("#kind-run")
     wait_results(page)
+    expect(page.locator("#kind-run-info")).not_to_contain_text("null")  # no warning badge, and no stray text for it
+    expect(page.locator("#kind-run-info .badge.st-warnings")).to_have_count(0)
     rows = page.locator("#rmse-table tbody tr")
-    expect(rows).to_have_count(4)  # (60_74_nm, user) x (ss, hw)
-    for k in range(4):
+    expect(rows).to_have_count(6)  # (full_range, 60_74_nm, user) x (ss, hw)
+    for k in range(6):
         text = rows.nth(k).locator("td.ours").inner_text()
         assert NUM.match(text) and float(text) < 20.0, text
-    # the paper's Table value is shown beside ours for the 60 -> 74 Nm step (SS: 0.5241 Nm)
-    expect(page.locator("#rmse-table tr[data-seq='60_74_nm'][data-method='ss'] td.paper")).to_have_text("0.5241")
+    # the paper's Table value is shown beside ours for the 60 -> 74 Nm step (SS: 0.5241 Nm), the same steps: a ratio
+    row = page.locator("#rmse-table tr[data-seq='60_74_nm'][data-method='ss']")
+    expect(row.locator("td.paper")).to_have_text("0.5241")
+    expect(row.locator(".paper-test")).to_have_text("Table 6, the same steps")
+    expect(row.locator(".ratio")).to_have_count(1)
+    # Table 5 is the paper's own full-range sequence: shown for reference, no ratio, and the note says the same
+    row = page.locator("#rmse-table tr[data-seq='full_range'][data-method='ss']")
+    expect(row.locator("td.paper")).to_have_text("0.0144")
+    expect(row.locator(".paper-test")).to_contain_text("Table 5, the paper's own (unpublished) sequence")
+    expect(row.locator(".ratio")).to_have_count(0)
+    expect(row).to_contain_text("different test")
+    notes = page.locator("#validation-notes")
+    expect(notes.locator("li")).to_have_count(2)
+    expect(notes).to_contain_text("Table 5 is shown beside it for reference, with no ratio")
+    expect(notes).to_contain_text("after the 3 s pre-roll")
+    expect(notes).not_to_contain_text("Eq. 27")  # the cruise RMSE's note is not the validation's
     expect(page.locator("#rmse-table tr[data-seq='user'][data-method='hw']")).to_contain_text("not reported")
+    expect(page.locator("#rmse-table tr[data-seq='user'][data-method='hw'] .paper-test")).to_have_text("not in the paper")
     assert n_traces(page, "plot-seq-60_74_nm") == 4 and n_traces(page, "plot-seq-user") == 4
     assert page.evaluate("document.getElementById('plot-seq-user').data[1].x.length") > 100
     shot(page, screenshots, "validate-results-1280")
+    page.set_viewport_size({"width": 1920, "height": 1080})
+    shot(page, screenshots, "validate-results-1920")
 
 
 def _post_run(page, doc: dict) -> str:
@@ -168,8 +193,26 @@ def _wait_run(page, run_id: str, timeout_s: float = 60.0) -> dict:
 def test_validate_stored_models(page_and_errors, screenshots):
     page, errors = page_and_errors
     # two short identifications in parallel (the server has 2 workers): SS + HW at 5 deg, SS at 8 deg
-    at5 = _post_run(page, {"kind": "identification", "label": "ui stored ss+hw 5 deg", "throttle_deg": 5, "methods": ["ss", "hw"], "excitation": {"duration_s": 8}})
-    at8 = _post_run(page, {"kind": "identification", "label": "ui stored ss 8 deg", "throttle_deg": 8, "methods": ["ss"], "excitation": {"duration_s": 8}})
+    at5 = _post_run(
+        page,
+        {
+            "kind": "identification",
+            "label": "ui stored ss+hw 5 deg",
+            "throttle_deg": 5,
+            "methods": ["ss", "hw"],
+            "excitation": {"duration_s": 8},
+        },
+    )
+    at8 = _post_run(
+        page,
+        {
+            "kind": "identification",
+            "label": "ui stored ss 8 deg",
+            "throttle_deg": 8,
+            "methods": ["ss"],
+            "excitation": {"duration_s": 8},
+        },
+    )
     assert _wait_run(page, at5)["status"] == "succeeded"
     assert _wait_run(page, at8)["status"] == "succeeded"
     models5 = {m["name"].split(" @ ")[0]: m for m in page.request.get(f"/api/models?run_id={at5}").json()["items"]}
@@ -177,7 +220,9 @@ def test_validate_stored_models(page_and_errors, screenshots):
     ss5, hw5, ss8 = models5["ss"]["id"], models5["hw"]["id"], models8[0]["id"]
 
     page.goto("/#/validate")
-    page.wait_for_function("window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 3", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        "window.kindView && window.kindView.page === 'validate' && window.kindView.storedModels >= 3", timeout=TIMEOUT_MS
+    )
     picker = page.locator("[data-field='model_ids']")
     expect(picker).to_be_hidden()
     page.select_option("[data-field='model_source'] select", "stored")
@@ -256,10 +301,77 @@ def test_validate_stored_models(page_and_errors, screenshots):
     shot(page, screenshots, "validate-stored-results-1280")
 
 
+def sig3(value: float) -> str:
+    """``value`` to 3 significant digits in fixed notation (the web's fmtSig for magnitudes >= 1e-4)."""
+    decimals = 2 - math.floor(math.log10(abs(value)))
+    return f"{value:.{max(decimals, 0)}f}"
+
+
+def _check_design_warnings(page, run_id: str, screenshots) -> None:
+    """A cruise design above its stated bound: the run succeeded, and says so first wherever it is shown.
+
+    Oracle: the run's own combined-loop checks (flagged = above the bound or unstable), read over REST.
+    """
+    run = page.request.get(f"/api/runs/{run_id}").json()
+    s = run["summary"]
+    flagged_kinds = [k for k in s["metrics"] if any(c["flagged"] for c in s["design"]["checks"].get(k, []))]
+    assert flagged_kinds, "the default design exceeds its bounds between the points"
+    assert run["status"] == "succeeded" and run["has_warnings"] is True
+    assert len(s["warnings"]) == len(flagged_kinds) and run["reason"].startswith(
+        f"succeeded with warnings ({len(flagged_kinds)}):"
+    )
+    listed = next(r for r in page.request.get("/api/runs?kind=cruise&limit=50").json()["items"] if r["id"] == run_id)
+    assert listed["has_warnings"] is True
+    # the kind page: a badge beside the status and the headline above the tables
+    expect(page.locator("#kind-run-info .badge.st-warnings")).to_be_visible()
+    head = page.locator("#cruise-warnings")
+    expect(head).to_be_visible()
+    expect(head).to_contain_text(f"Succeeded with {len(flagged_kinds)} design warning")
+    expect(head.locator("li")).to_have_count(len(flagged_kinds))
+    box = head.bounding_box()
+    tables = page.locator("#cruise-tables").bounding_box()
+    assert box is not None and tables is not None and box["y"] < tables["y"]  # first, above the metrics
+    # the peak throttle rate to 3 significant digits (not rounded to 1 deg/s)
+    for c, m in s["metrics"].items():
+        cell = page.locator(f"#metrics-table tr[data-controller='{c}'] td.throttle-rate").inner_text()
+        assert cell == sig3(m["max_throttle_rate_deg_per_s"]), (c, cell, m["max_throttle_rate_deg_per_s"])
+    shot(page, screenshots, "cruise-warnings-1280")
+    # the history list: a warning badge beside "succeeded", the reason as its tooltip
+    page.goto("/#/history?kind=cruise")
+    page.wait_for_function("window.historyView && window.historyView.loaded", timeout=TIMEOUT_MS)
+    badge = page.locator(f"#history-rows tr[data-id='{run_id}'] .badge.st-warnings")
+    expect(badge).to_be_visible()
+    expect(badge).to_have_attribute("title", run["reason"])
+    shot(page, screenshots, "history-warnings-1280")
+    # the run view: the badge in the header, the reason as the status line in the warning style, the headline
+    page.evaluate("window.studyView = null")
+    page.goto(f"/#/runs/{run_id}")
+    page.wait_for_function(
+        f"window.studyView && window.studyView.id === {run_id!r} && window.studyView.rendered", timeout=TIMEOUT_MS
+    )
+    expect(page.locator("#run-status .badge.st-warnings")).to_be_visible()
+    expect(page.locator("#run-reason")).to_have_class("reason warn")
+    expect(page.locator("#run-reason")).to_have_text(run["reason"])
+    expect(page.locator("#cruise-warnings li")).to_have_count(len(flagged_kinds))
+    shot(page, screenshots, "run-view-warnings-1280")
+    page.set_viewport_size({"width": 1920, "height": 1080})
+    shot(page, screenshots, "run-view-warnings-1920")
+    page.goto("/#/history?kind=cruise")
+    page.wait_for_function("window.historyView && window.historyView.loaded", timeout=TIMEOUT_MS)
+    shot(page, screenshots, "history-warnings-1920")
+    page.set_viewport_size({"width": 1280, "height": 800})
+    # back to the kind page with this run, for the rest of the test
+    page.evaluate("window.studyView = null")
+    page.goto(f"/#/cruise?run={run_id}")
+    wait_results(page)
+
+
 def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     page, _ = page_and_errors
     page.goto("/#/cruise")
-    page.wait_for_function("window.kindView && window.kindView.page === 'cruise' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        "window.kindView && window.kindView.page === 'cruise' && window.kindView.previewPoints > 100", timeout=TIMEOUT_MS
+    )
     fill(page, "label", "ui cruise GS vs GS+DOB")
     page.uncheck("[data-field='controllers'] input[value='fixed_pid']")
     expect(page.locator("[data-field='controllers'] input[value='gain_scheduled']")).to_be_checked()
@@ -270,22 +382,32 @@ def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     page.select_option("[data-field='load.type'] select", "paper_up")
     expect(page.locator("[data-field='load.points']")).to_be_hidden()
     page.click("#kind-run")
-    wait_results(page)
+    run_id = wait_results(page)
     rows = page.locator("#metrics-table tbody tr")
     expect(rows).to_have_count(2)
+    _check_design_warnings(page, run_id, screenshots)
     gs = page.locator("#metrics-table tr[data-controller='gain_scheduled'] td.max-dev").inner_text()
     dob = page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.max-dev").inner_text()
     assert NUM.match(gs) and NUM.match(dob), (gs, dob)
     assert float(dob) < float(gs), (gs, dob)
     # paper ramp up: the paper's Table 8 values are beside ours
     expect(page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.paper").first).to_have_text("28")
+    # every controller's Ms beside its metrics, the ratio ours / paper, and the one-sentence explanations
+    assert NUM.match(page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.ms").inner_text())
+    ratio = page.locator("#metrics-table tr[data-controller='gain_scheduled_dob'] td.ratio").first.inner_text()
+    assert ratio.endswith("×") and float(ratio[:-1]) == round(float(dob) / 28.0, 2), ratio
+    expect(page.locator("#cruise-notes li[data-note='cruise']")).to_contain_text("effective damping")
     expect(page.locator("#design-table tbody tr")).to_have_count(4)  # 3 scheduling points + fixed PID
+    assert NUM.match(page.locator("#design-table tr[data-point='5'] td.damping").inner_text())
+    expect(page.locator("#cruise-flagged")).to_be_visible()
     assert page.evaluate("document.getElementById('plot-cruise-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 2
     assert n_traces(page, "plot-cruise-throttle_command_deg") == 2
     assert n_traces(page, "plot-cruise-load_torque_nm") == 2
     # the loop Bode: per scheduling point one PID trace (solid) and one PID + DOB trace (dotted), magnitude and phase
     n_points = 3
-    mag = page.evaluate("document.getElementById('cruise-loop-bode').data.filter(t => (t.yaxis || 'y') === 'y').map(t => t.line.dash)")
+    mag = page.evaluate(
+        "document.getElementById('cruise-loop-bode').data.filter(t => (t.yaxis || 'y') === 'y').map(t => t.line.dash)"
+    )
     phase = page.evaluate("document.getElementById('cruise-loop-bode').data.filter(t => t.yaxis === 'y2').length")
     assert len(mag) == 2 * n_points and phase == 2 * n_points, (mag, phase)
     assert mag.count("solid") == n_points and mag.count("dot") == n_points, mag
@@ -295,6 +417,32 @@ def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     page.locator("#cruise-loop-bode").screenshot(path=str(screenshots / "cruise-loop-bode.png"))
     shot(page, screenshots, "cruise-results-1280")
 
+    # the tuner: moving the Ms target retunes on the identified model and redraws responses and margins
+    page.wait_for_function("window.studyView.tuned >= 1", timeout=TIMEOUT_MS)
+    ms0 = page.locator("#tuner-tiles .tile:nth-child(4) .tile-v").inner_text()
+    assert abs(float(ms0) - 1.5) < 0.01, ms0
+    page.select_option("#tuner-point", "5")
+    page.wait_for_function("window.studyView.tuned >= 2", timeout=TIMEOUT_MS)
+    page.locator("#tuner-ms").fill("2")
+    page.wait_for_function("window.studyView.tuned >= 3", timeout=TIMEOUT_MS)
+    assert abs(float(page.locator("#tuner-tiles .tile:nth-child(4) .tile-v").inner_text()) - 2.0) < 0.01
+    for box in ("tuner-reference", "tuner-load", "tuner-bode"):
+        assert n_traces(page, box) >= 2
+    page.click("#tuner-save")
+    expect(page.locator("#tuner-status")).to_contain_text("Saved the 5 deg gains")
+    page.locator("#tuner-bode").scroll_into_view_if_needed()
+    shot(page, screenshots, "cruise-tuner")
+    # the next cruise run from the form carries the saved gains of the 5 deg point
+    page.goto("/#/cruise")
+    page.wait_for_function("window.kindView && window.kindView.page === 'cruise'", timeout=TIMEOUT_MS)
+    page.select_option("[data-field='gains_source'] select", "saved")
+    with page.expect_request(lambda r: r.url.endswith("/api/runs") and r.method == "POST") as req:
+        page.click("#kind-run")
+    body = req.value.post_data_json
+    assert [g["throttle_deg"] for g in body["gains"]] == [5] and body["gains"][0]["kp_deg_per_rpm"] > 0
+    page.wait_for_function("window.kindView && window.kindView.runId", timeout=TIMEOUT_MS)
+    page.evaluate("fetch(`/api/runs/${window.kindView.runId}/cancel`, {method: 'POST'})")
+
 
 def test_paper_run_tables_beside_paper(wide_page, screenshots):
     page, _ = wide_page
@@ -302,15 +450,37 @@ def test_paper_run_tables_beside_paper(wide_page, screenshots):
     page.wait_for_function("window.kindView && window.kindView.page === 'paper'", timeout=TIMEOUT_MS)
     page.click("#kind-run")
     expect(page.locator("#kind-progress")).to_be_visible()
-    wait_results(page)
+    wait_results(page, 3 * RUN_TIMEOUT_MS)  # the paper run holds the robustness study's 33 runs too
     expect(page.locator("#paper-ident-table tbody tr")).to_have_count(4)
     expect(page.locator("#paper-ident-table tr[data-method='ss'] td.paper")).to_have_text("91.57")
     assert NUM.match(page.locator("#paper-ident-table tr[data-method='ss'] td.ours").inner_text())
     expect(page.locator("#paper-rmse-table tbody tr")).to_have_count(9)
-    expect(page.locator("#paper-cruise-ours tbody tr")).to_have_count(8)
-    expect(page.locator("#paper-cruise-ours tr[data-ramp='ramp_down'][data-controller='gain_scheduled'] td.paper").first).to_have_text("62")
-    assert page.evaluate("document.getElementById('plot-ramp_up-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 4
-    assert n_traces(page, "plot-ramp_down-throttle_command_deg") == 4
+    # Table 5 is the paper's own full-range sequence: shown, no ratio; Tables 6-7 are ours: a ratio
+    expect(page.locator("#paper-rmse-table tr[data-seq='full_range'][data-method='ss'] .ratio")).to_have_count(0)
+    expect(page.locator("#paper-rmse-table tr[data-seq='full_range'][data-method='ss']")).to_contain_text("different test")
+    expect(page.locator("#paper-rmse-table tr[data-seq='63_64_nm'][data-method='ss'] .ratio")).to_have_count(1)
+    # the paper design exceeds its bounds between the points (as the cruise one): the headline says so first
+    run = page.request.get(f"/api/runs/{page.evaluate('window.kindView.runId')}").json()
+    assert run["has_warnings"] and run["summary"]["warnings"]
+    expect(page.locator("#paper-warnings li")).to_have_count(len(run["summary"]["warnings"]))
+    expect(page.locator("#paper-cruise-ours tbody tr")).to_have_count(10)  # 5 controllers, the fairness row included, x 2 ramps
+    expect(
+        page.locator("#paper-cruise-ours tr[data-ramp='ramp_up'][data-controller='gain_scheduled_matched_ms']")
+    ).to_contain_text("GS PID at the DOB's Ms")
+    assert (
+        page.locator("#paper-cruise-ours tr[data-ramp='ramp_up'][data-controller='gain_scheduled'] td.ratio")
+        .first.inner_text()
+        .endswith("×")
+    )
+    assert page.locator("#paper-ident-table tr[data-method='ss'] td.ratio").inner_text().endswith("×")
+    expect(page.locator("#paper-robustness tbody tr")).to_have_count(11)
+    expect(page.locator("#paper-cruise-notes li")).to_have_count(2)
+    expect(page.locator("#paper-validation-notes li")).to_have_count(2)
+    expect(
+        page.locator("#paper-cruise-ours tr[data-ramp='ramp_down'][data-controller='gain_scheduled'] td.paper").first
+    ).to_have_text("62")
+    assert page.evaluate("document.getElementById('plot-ramp_up-speed_rpm').data.filter(t => /PID/.test(t.name)).length") == 5
+    assert n_traces(page, "plot-ramp_down-throttle_command_deg") == 5
     expect(page.locator(".study-tiles").first).to_contain_text("Elapsed")
     n_points = page.locator("#design-table tbody tr:not(.row-fixed)").count()
     assert n_points >= 1
@@ -321,14 +491,24 @@ def test_paper_run_tables_beside_paper(wide_page, screenshots):
 
 def test_cruise_schedules_on_stored_models(page_and_errors, screenshots):
     page, _ = page_and_errors
-    first = _post_run(page, {"kind": "cruise", "label": "ui cruise model source", "duration_s": 4, "controllers": ["gain_scheduled"],
-                             "schedule_throttle_deg": [3, 5]})
+    first = _post_run(
+        page,
+        {
+            "kind": "cruise",
+            "label": "ui cruise model source",
+            "duration_s": 4,
+            "controllers": ["gain_scheduled"],
+            "schedule_throttle_deg": [3, 5],
+        },
+    )
     assert _wait_run(page, first, timeout_s=120)["status"] == "succeeded"
     items = page.request.get(f"/api/models?run_id={first}").json()["items"]
     ids = {m["name"].split(" deg")[0].replace(" @ ", ""): m["id"] for m in items}  # "ss3", "tf3", "ss5", "tf5"
     assert sorted(ids) == ["ss3", "ss5", "tf3", "tf5"], ids
     page.goto("/#/cruise")
-    page.wait_for_function("window.kindView && window.kindView.page === 'cruise' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS)
+    page.wait_for_function(
+        "window.kindView && window.kindView.page === 'cruise' && window.kindView.storedModels >= 4", timeout=TIMEOUT_MS
+    )
     fill(page, "label", "ui cruise on stored 3 deg models")
     fill(page, "schedule_throttle_deg", "3, 5")
     fill(page, "duration_s", "4")

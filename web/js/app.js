@@ -6,14 +6,35 @@ import { renderBench } from "./bench.js";
 import { renderHistory, renderCompare } from "./history.js";
 import { renderRun } from "./run.js";
 import { renderKind } from "./kinds.js";
+import { initSessionBar } from "./session.js";
+import { renderSequences } from "./sequences.js";
+import { renderDatasets } from "./datasets.js";
+import { renderSweep } from "./sweep.js";
+import { session, loadUser, renderLogin } from "./auth.js";
+import { renderAudit } from "./audit.js";
+import { renderAccount } from "./account.js";
+import { renderUsers } from "./users.js";
 
 const routes = [
-  [/^\/?$/, () => { location.replace("#/bench"); return null; }],
+  [
+    /^\/?$/,
+    () => {
+      location.replace("#/bench");
+      return null;
+    },
+  ],
   [/^\/bench(?:\/(live|batch))?$/, (m, q) => renderBench(main(), { tab: m[1] || q.get("tab") || "live" }), "bench"],
   [/^\/history$/, (m, q) => renderHistory(main(), q), "history"],
   [/^\/compare$/, (m, q) => renderCompare(main(), q), "history"],
   [/^\/runs\/([0-9a-zA-Z_-]+)$/, (m) => renderRun(main(), m[1]), "history"],
+  [/^\/sequences$/, () => renderSequences(main()), "sequences"],
+  [/^\/datasets$/, () => renderDatasets(main()), "datasets"],
   [/^\/(identify|validate|cruise|paper)$/, (m, q) => renderKind(main(), m[1], q), null],
+  [/^\/sweep(?:\/([0-9a-zA-Z_-]+))?$/, (m, q) => renderSweep(main(), m[1], q), "sweep"],
+  [/^\/login$/, (m, q) => renderLogin(main(), q), "login"],
+  [/^\/audit$/, (m, q) => renderAudit(main(), q), "audit"],
+  [/^\/account$/, () => renderAccount(main()), "account"],
+  [/^\/users$/, () => renderUsers(main()), "users"],
 ];
 
 const main = () => $("#main");
@@ -34,7 +55,19 @@ async function route() {
   const hash = location.hash.replace(/^#/, "") || "/";
   const [path, qs] = hash.split("?");
   const query = new URLSearchParams(qs || "");
-  if (cleanup) { try { cleanup(); } catch (e) { console.warn(e); } cleanup = null; }
+  if (session.required && !session.user && path !== "/login") {
+    // log in first, then come back
+    location.replace(`#/login?next=${encodeURIComponent("#" + hash)}`);
+    return;
+  }
+  if (cleanup) {
+    try {
+      cleanup();
+    } catch (e) {
+      console.warn(e);
+    }
+    cleanup = null;
+  }
   purge(main());
   resetStatus();
   document.getElementById("banner").hidden = true;
@@ -48,13 +81,26 @@ async function route() {
       cleanup = (await fn(m, query)) || null;
     } catch (e) {
       console.warn(e);
-      main().replaceChildren(el("div", { class: "panel error-panel" }, el("h2", { text: "This page could not be shown" }), el("p", { text: e.message })));
+      main().replaceChildren(
+        el(
+          "div",
+          { class: "panel error-panel" },
+          el("h2", { text: "This page could not be shown" }),
+          el("p", { text: e.message }),
+        ),
+      );
     }
     return;
   }
   $$("nav a").forEach((a) => a.classList.remove("active"));
-  main().replaceChildren(el("div", { class: "panel" }, el("h2", { text: "Page not found" }),
-    el("p", {}, "No page at ", el("code", { text: hash }), ". ", el("a", { href: "#/bench", text: "Go to the bench" }))));
+  main().replaceChildren(
+    el(
+      "div",
+      { class: "panel" },
+      el("h2", { text: "Page not found" }),
+      el("p", {}, "No page at ", el("code", { text: hash }), ". ", el("a", { href: "#/bench", text: "Go to the bench" })),
+    ),
+  );
 }
 
 async function pollHealth() {
@@ -70,12 +116,28 @@ async function pollHealth() {
 }
 
 window.addEventListener("hashchange", route);
+window.addEventListener("enginebench:unauthenticated", () => {
+  // the session ended (expired, logged out elsewhere)
+  if (!location.hash.startsWith("#/login")) {
+    session.user = null;
+    session.required = true;
+    route();
+  }
+});
 window.addEventListener("DOMContentLoaded", async () => {
+  try {
+    await loadUser();
+  } catch {
+    /* shown by the health indicator */
+  }
   try {
     const meta = await api.meta();
     $("#server-version").textContent = `v${meta.version} · ${meta.code_version}`;
-  } catch { /* shown by the health indicator */ }
+  } catch {
+    /* shown by the health indicator */
+  }
   pollHealth();
   setInterval(pollHealth, 5000);
+  initSessionBar();
   route();
 });

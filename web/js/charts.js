@@ -6,35 +6,59 @@ let plotlyPromise = null;
 /** Load plotly.js from the server's versioned vendor URL (never a CDN). */
 export function loadPlotly() {
   if (window.Plotly) return Promise.resolve(window.Plotly);
-  return (plotlyPromise ??= api.meta().then((meta) => new Promise((resolve, reject) => {
-    const s = document.createElement("script");
-    s.src = meta.plotly_url;
-    s.onload = () => resolve(window.Plotly);
-    s.onerror = () => { plotlyPromise = null; reject(new Error(`could not load ${meta.plotly_url}`)); };
-    document.head.append(s);
-  })));
+  return (plotlyPromise ??= api.meta().then(
+    (meta) =>
+      new Promise((resolve, reject) => {
+        const s = document.createElement("script");
+        s.src = meta.plotly_url;
+        s.onload = () => resolve(window.Plotly);
+        s.onerror = () => {
+          plotlyPromise = null;
+          reject(new Error(`could not load ${meta.plotly_url}`));
+        };
+        document.head.append(s);
+      }),
+  ));
 }
 
 export const COLORS = ["#4cc9f0", "#f9a03f", "#7bd389", "#f25f5c", "#b388eb", "#ffd166", "#5dd9c1", "#ef8fd0"];
 
-export function units() { return api.meta().then((m) => Object.fromEntries(m.channels.map((c) => [c.name, c.unit]))); }
+export function units() {
+  return api.meta().then((m) => Object.fromEntries(m.channels.map((c) => [c.name, c.unit])));
+}
 
 const NICE = {
-  speed_rpm: "speed", speed_measured_rpm: "speed (measured)", speed_setpoint_rpm: "speed setpoint",
-  speed_error_rpm: "speed error", throttle_command_deg: "throttle command", throttle_deg: "throttle (actual)",
-  engine_torque_nm: "engine torque", indicated_torque_nm: "indicated torque", pumping_torque_nm: "pumping torque",
-  friction_torque_nm: "friction torque", dyno_torque_nm: "dyno torque", dyno_current_a: "dyno current",
-  dyno_voltage_v: "dyno voltage", dyno_control_voltage_v: "dyno control voltage", manifold_pressure_kpa: "manifold pressure",
-  boost_pressure_kpa: "boost pressure", exhaust_pressure_kpa: "exhaust pressure", throttle_air_flow_gps: "throttle air flow",
-  cylinder_air_flow_gps: "cylinder air flow", load_torque_nm: "load torque demand", torque_flange_nm: "flange torque",
-  dyno_mode: "dyno mode", flags: "flags",
+  speed_rpm: "speed",
+  speed_measured_rpm: "speed (measured)",
+  speed_setpoint_rpm: "speed setpoint",
+  speed_error_rpm: "speed error",
+  throttle_command_deg: "throttle command",
+  throttle_deg: "throttle (actual)",
+  engine_torque_nm: "engine torque",
+  indicated_torque_nm: "indicated torque",
+  pumping_torque_nm: "pumping torque",
+  friction_torque_nm: "friction torque",
+  dyno_torque_nm: "dyno torque",
+  dyno_current_a: "dyno current",
+  dyno_voltage_v: "dyno voltage",
+  dyno_control_voltage_v: "dyno control voltage",
+  manifold_pressure_kpa: "manifold pressure",
+  boost_pressure_kpa: "boost pressure",
+  exhaust_pressure_kpa: "exhaust pressure",
+  throttle_air_flow_gps: "throttle air flow",
+  cylinder_air_flow_gps: "cylinder air flow",
+  load_torque_nm: "load torque demand",
+  torque_flange_nm: "flange torque",
+  dyno_mode: "dyno mode",
+  flags: "flags",
 };
 export const niceName = (ch) => NICE[ch] || ch;
 
 export function baseLayout({ title, yTitle, xTitle = "time [s]", uirevision = "keep" }) {
   return {
     title: { text: title, font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.97 },
-    paper_bgcolor: "#151b24", plot_bgcolor: "#0f141b",
+    paper_bgcolor: "#151b24",
+    plot_bgcolor: "#0f141b",
     font: { color: "#c9d3df", family: "Inter, system-ui, sans-serif", size: 11 },
     margin: { l: 58, r: 12, t: 30, b: 38 },
     xaxis: { title: { text: xTitle, standoff: 4 }, gridcolor: "#26303d", zerolinecolor: "#394555", autorange: true },
@@ -49,8 +73,12 @@ export function baseLayout({ title, yTitle, xTitle = "time [s]", uirevision = "k
 
 // On touch screens plotly shows its toolbar permanently, over titles and legends; there it
 // is left out (pinch zooms, double tap resets).
-export const plotConfig = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"],
-  ...(window.matchMedia("(hover: none)").matches ? { displayModeBar: false } : {}) };
+export const plotConfig = {
+  responsive: true,
+  displaylogo: false,
+  modeBarButtonsToRemove: ["lasso2d", "select2d"],
+  ...(window.matchMedia("(hover: none)").matches ? { displayModeBar: false } : {}),
+};
 
 /**
  * A live strip chart: a few channels against sim time, extended at ~10 Hz from buffered stream
@@ -58,7 +86,10 @@ export const plotConfig = { responsive: true, displaylogo: false, modeBarButtons
  * layout.uirevision); live() resumes.  Data keep accumulating while paused.
  */
 export class StripChart {
-  constructor(container, { title, yTitle, channels, windowS = 30, rateHz = 100, onPauseChange, traceType = "scatter", placeholder }) {
+  constructor(
+    container,
+    { title, yTitle, channels, windowS = 30, rateHz = 100, onPauseChange, traceType = "scatter", placeholder },
+  ) {
     this.traceType = traceType;
     this.container = container;
     this.channels = channels;
@@ -79,12 +110,26 @@ export class StripChart {
   async init() {
     const Plotly = await loadPlotly();
     const traces = this.channels.map((ch, i) => ({
-      type: this.traceType, mode: "lines", name: niceName(ch.name), x: [], y: [],
+      type: this.traceType,
+      mode: "lines",
+      name: niceName(ch.name),
+      x: [],
+      y: [],
       line: { width: 1.5, color: ch.color || COLORS[i % COLORS.length], dash: ch.dash },
       hovertemplate: `%{y:.2f} ${ch.unit || ""}<extra>${niceName(ch.name)}</extra>`,
     }));
     this.layout = baseLayout({ title: this.title, yTitle: this.yTitle, uirevision: this.rev });
-    this.layout.annotations = [{ text: this.placeholder || "waiting for data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 13, color: "#6b7889" } }];
+    this.layout.annotations = [
+      {
+        text: this.placeholder || "waiting for data",
+        showarrow: false,
+        xref: "paper",
+        yref: "paper",
+        x: 0.5,
+        y: 0.5,
+        font: { size: 13, color: "#6b7889" },
+      },
+    ];
     await Plotly.newPlot(this.container, traces, this.layout, plotConfig);
     this.container.on("plotly_relayout", (ev) => {
       if (this._programmatic) return;
@@ -108,8 +153,10 @@ export class StripChart {
   /** Move buffered samples into the chart (called by the page's ~10 Hz flush timer). */
   flush() {
     if (!this.ready || !this.pendT.length) return 0;
-    const t = this.pendT, ys = this.pendY;
-    this.pendT = []; this.pendY = this.channels.map(() => []);
+    const t = this.pendT,
+      ys = this.pendY;
+    this.pendT = [];
+    this.pendY = this.channels.map(() => []);
     this.t.push(...t);
     ys.forEach((y, i) => this.y[i].push(...y));
     if (this.t.length > this.maxPoints * 1.5) {
@@ -120,7 +167,9 @@ export class StripChart {
     if (this.layout.annotations) {
       delete this.layout.annotations;
       this._programmatic = true;
-      window.Plotly.relayout(this.container, { annotations: [] }).finally(() => { this._programmatic = false; });
+      window.Plotly.relayout(this.container, { annotations: [] }).finally(() => {
+        this._programmatic = false;
+      });
     }
     if (this.paused) return 0;
     const idx = this.channels.map((_, i) => i);
@@ -132,23 +181,29 @@ export class StripChart {
   /** A nearly flat window gets a y span of at least 0.2 % of its level (and 0.1), so the axis does not
    *  tick in the signal's last digits (a steady -147.27 A read as "...83560546 A"). */
   _fitFlat() {
-    let lo = Infinity, hi = -Infinity;
+    let lo = Infinity,
+      hi = -Infinity;
     for (const y of this.y) {
       for (let k = Math.max(0, y.length - this.maxPoints); k < y.length; k++) {
         const v = y[k];
-        if (v !== null && Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
+        if (v !== null && Number.isFinite(v)) {
+          if (v < lo) lo = v;
+          if (v > hi) hi = v;
+        }
       }
     }
     if (!(hi >= lo)) return;
-    const mid = (lo + hi) / 2, minSpan = Math.max(2e-3 * Math.abs(mid), 0.1); // 0.1 rpm, Nm, deg, A or kPa at least
+    const mid = (lo + hi) / 2,
+      minSpan = Math.max(2e-3 * Math.abs(mid), 0.1); // 0.1 rpm, Nm, deg, A or kPa at least
     const want = hi - lo < minSpan ? [mid - minSpan / 2, mid + minSpan / 2] : null;
     const have = this._flatRange;
     if (!want && !have) return;
     if (want && have && Math.abs(want[0] - have[0]) < 0.25 * minSpan) return;
     this._flatRange = want;
     this._programmatic = true;
-    window.Plotly.relayout(this.container, want ? { "yaxis.range": want } : { "yaxis.autorange": true })
-      .finally(() => { this._programmatic = false; });
+    window.Plotly.relayout(this.container, want ? { "yaxis.range": want } : { "yaxis.autorange": true }).finally(() => {
+      this._programmatic = false;
+    });
   }
 
   setPaused(p) {
@@ -164,42 +219,74 @@ export class StripChart {
     const n = this.maxPoints;
     const t = this.t.slice(-n);
     this._programmatic = true;
-    window.Plotly.react(this.container, this.channels.map((ch, i) => ({
-      ...this.container.data[i], x: t, y: this.y[i].slice(-n),
-    })), { ...this.layout, uirevision: this.rev, xaxis: { ...this.layout.xaxis, autorange: true }, yaxis: { ...this.layout.yaxis, autorange: true } })
-      .finally(() => { this._programmatic = false; });
+    window.Plotly.react(
+      this.container,
+      this.channels.map((ch, i) => ({
+        ...this.container.data[i],
+        x: t,
+        y: this.y[i].slice(-n),
+      })),
+      {
+        ...this.layout,
+        uirevision: this.rev,
+        xaxis: { ...this.layout.xaxis, autorange: true },
+        yaxis: { ...this.layout.yaxis, autorange: true },
+      },
+    ).finally(() => {
+      this._programmatic = false;
+    });
     this.setPaused(false);
   }
 
   clear() {
-    this.t = []; this.y = this.channels.map(() => []);
-    this.pendT = []; this.pendY = this.channels.map(() => []);
+    this.t = [];
+    this.y = this.channels.map(() => []);
+    this.pendT = [];
+    this.pendY = this.channels.map(() => []);
     if (this.ready) this.live();
   }
 
-  pointCount() { return this.container.data ? this.container.data[0].x.length : 0; }
+  pointCount() {
+    return this.container.data ? this.container.data[0].x.length : 0;
+  }
 }
 
 /** A static plot of named channels (signals endpoint response or compare overlays). */
 export async function plotChannels(container, { title, yTitle, y2Title, series, xTitle }) {
   const Plotly = await loadPlotly();
   const traces = series.map((s, i) => ({
-    type: s.x.length > 5000 ? "scattergl" : "scatter", mode: "lines", name: s.name, x: s.x, y: s.y,
-    line: { width: 1.4, color: s.color || COLORS[i % COLORS.length], dash: s.dash }, yaxis: s.y2 ? "y2" : "y",
+    type: s.x.length > 5000 ? "scattergl" : "scatter",
+    mode: "lines",
+    name: s.name,
+    x: s.x,
+    y: s.y,
+    line: { width: 1.4, color: s.color || COLORS[i % COLORS.length], dash: s.dash },
+    yaxis: s.y2 ? "y2" : "y",
     hovertemplate: `%{y:.3f} ${s.unit || ""}<extra>${s.name}</extra>`,
   }));
   const layout = baseLayout({ title, yTitle, xTitle });
   if (series.some((s) => s.y2)) {
-    layout.yaxis2 = { title: { text: y2Title, standoff: 4 }, overlaying: "y", side: "right", gridcolor: "rgba(0,0,0,0)", zeroline: false };
+    layout.yaxis2 = {
+      title: { text: y2Title, standoff: 4 },
+      overlaying: "y",
+      side: "right",
+      gridcolor: "rgba(0,0,0,0)",
+      zeroline: false,
+      automargin: true,
+    };
     layout.margin = { ...layout.margin, r: 56 };
   }
   if (!series.length || series.every((s) => !s.x.length)) {
-    layout.annotations = [{ text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } }];
+    layout.annotations = [
+      { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } },
+    ];
   }
   await Plotly.react(container, traces, layout, plotConfig);
 }
 
-export function chartBox(cls = "") { return el("div", { class: `chart ${cls}` }); }
+export function chartBox(cls = "") {
+  return el("div", { class: `chart ${cls}` });
+}
 
 export function purge(root) {
   if (!window.Plotly) return;
@@ -220,10 +307,28 @@ export async function plotFigure(container, { title, xTitle, yTitle, traces, lay
   base.legend = { ...base.legend, x: 0, xanchor: "left", y: 1.0, yanchor: "bottom" };
   base.margin = { ...base.margin, t: 30 + 17 * rows };
   const merged = { ...base, ...layout };
-  for (const ax of ["xaxis", "yaxis"]) if (layout[ax]) merged[ax] = { ...base[ax], ...layout[ax], title: layout[ax].title || base[ax].title };
-  for (const ax of ["xaxis2", "yaxis2"]) if (layout[ax]) merged[ax] = { gridcolor: "#26303d", zerolinecolor: "#394555", ...layout[ax] };
+  for (const ax of ["xaxis", "yaxis"])
+    if (layout[ax]) merged[ax] = { ...base[ax], ...layout[ax], title: layout[ax].title || base[ax].title };
+  for (const ax of ["xaxis2", "yaxis2"])
+    if (layout[ax])
+      merged[ax] = {
+        gridcolor: "#26303d",
+        zerolinecolor: "#394555",
+        ...layout[ax],
+        title: { standoff: 4, ...(layout[ax].title || {}) },
+      };
+  // a right-hand axis needs room for its tick labels and title: the base right margin (12 px) has none.
+  // automargin grows each margin to what the axis draws (ticks and title), so nothing is clipped at any width.
+  merged.yaxis = { ...merged.yaxis, automargin: true };
+  if (merged.yaxis2) {
+    merged.yaxis2 = { automargin: true, ...merged.yaxis2 };
+    if (!layout.margin) merged.margin = { ...merged.margin, r: 20 };
+  }
   if (!traces.length || traces.every((t) => !(t.x || []).length)) {
-    merged.annotations = [...(merged.annotations || []), { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } }];
+    merged.annotations = [
+      ...(merged.annotations || []),
+      { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } },
+    ];
   }
   await Plotly.react(container, traces, merged, plotConfig);
 }

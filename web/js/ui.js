@@ -29,14 +29,43 @@ export function fmt(v, digits = 1) {
   return v.toFixed(digits);
 }
 
+/** `v` to `digits` significant digits in fixed notation (0.457, 12.3, 200, 1234); exponent form only below 1e-4. */
+export function fmtSig(v, digits = 3) {
+  if (v === null || v === undefined || Number.isNaN(v)) return "—";
+  if (typeof v !== "number") return String(v);
+  if (v === 0 || !Number.isFinite(v)) return String(v);
+  const decimals = digits - 1 - Math.floor(Math.log10(Math.abs(v)));
+  if (decimals > 6) return v.toExponential(digits - 1);
+  return v.toFixed(Math.max(0, decimals));
+}
+
 export function fmtDate(iso) {
   if (!iso) return "—";
   const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : iso + "Z");
-  return d.toLocaleString(undefined, { year: "numeric", month: "2-digit", day: "2-digit", hour: "2-digit", minute: "2-digit", second: "2-digit" });
+  return d.toLocaleString(undefined, {
+    year: "numeric",
+    month: "2-digit",
+    day: "2-digit",
+    hour: "2-digit",
+    minute: "2-digit",
+    second: "2-digit",
+  });
 }
 
 export function statusBadge(status) {
   return el("span", { class: `badge st-${status}`, text: status });
+}
+
+/** A warning badge beside the status of a run that succeeded with warnings (run.has_warnings); its reason is the tooltip. */
+export function warningBadge(run) {
+  if (!run?.has_warnings) return null;
+  return el("span", {
+    class: "badge st-warnings",
+    title: run.reason,
+    text: "⚠ warnings",
+    role: "note",
+    "aria-label": run.reason,
+  });
 }
 
 let toastTimer = null;
@@ -46,7 +75,9 @@ export function toast(message, kind = "info") {
   box.textContent = message;
   box.className = `toast show ${kind}`;
   clearTimeout(toastTimer);
-  toastTimer = setTimeout(() => { box.className = "toast"; }, 4000);
+  toastTimer = setTimeout(() => {
+    box.className = "toast";
+  }, 4000);
 }
 
 // ---- forms --------------------------------------------------------------------------
@@ -58,29 +89,67 @@ export function field(spec) {
   const id = `f-${spec.path.replace(/[^a-z0-9]+/gi, "-")}-${++fieldSeq}`;
   let input;
   if (spec.type === "select") {
-    input = el("select", { id, name: spec.path },
-      spec.options.map(([v, l]) => el("option", { value: v, text: l ?? v, selected: String(v) === String(spec.value) })));
+    input = el(
+      "select",
+      { id, name: spec.path },
+      spec.options.map(([v, l]) => el("option", { value: v, text: l ?? v, selected: String(v) === String(spec.value) })),
+    );
   } else if (spec.type === "checks") {
-    input = el("div", { id, class: "checks", role: "group", tabindex: -1 },
-      spec.options.map(([v, l]) => el("label", { class: "chip" }, el("input", { type: "checkbox", value: v, checked: (spec.value || []).includes(v) }), ` ${l ?? v}`)));
+    input = el(
+      "div",
+      { id, class: "checks", role: "group", tabindex: -1 },
+      spec.options.map(([v, l]) =>
+        el(
+          "label",
+          { class: "chip" },
+          el("input", { type: "checkbox", value: v, checked: (spec.value || []).includes(v) }),
+          ` ${l ?? v}`,
+        ),
+      ),
+    );
   } else if (spec.type === "pairs") {
     input = pairsWidget(id, spec);
   } else if (spec.type === "picker") {
     input = pickerWidget(id, spec);
   } else if (spec.type === "text") {
-    input = el("input", { id, name: spec.path, type: "text", value: spec.value ?? "", maxlength: spec.maxLength, placeholder: spec.placeholder });
+    input = el("input", {
+      id,
+      name: spec.path,
+      type: "text",
+      value: spec.value ?? "",
+      maxlength: spec.maxLength,
+      placeholder: spec.placeholder,
+    });
   } else {
     input = el("input", {
-      id, name: spec.path, type: "number", inputmode: "decimal", value: spec.value,
-      step: spec.step ?? (spec.type === "int" ? 1 : "any"), min: spec.min, max: spec.max, placeholder: spec.placeholder,
+      id,
+      name: spec.path,
+      type: "number",
+      inputmode: "decimal",
+      value: spec.value,
+      step: spec.step ?? (spec.type === "int" ? 1 : "any"),
+      min: spec.min,
+      max: spec.max,
+      placeholder: spec.placeholder,
     });
   }
-  const label = el(spec.type === "checks" ? "span" : "label", { for: spec.type === "checks" ? undefined : id, class: "flabel" }, spec.label, spec.unit ? el("span", { class: "unit", text: ` [${spec.unit}]` }) : null);
+  const label = el(
+    spec.type === "checks" ? "span" : "label",
+    { for: spec.type === "checks" ? undefined : id, class: "flabel" },
+    spec.label,
+    spec.unit ? el("span", { class: "unit", text: ` [${spec.unit}]` }) : null,
+  );
   const err = el("div", { class: "field-error", role: "alert", "aria-live": "polite", id: id + "-err" });
   input.setAttribute("aria-describedby", id + "-err");
-  const wrap = el("div", { class: "field", dataset: { field: spec.path } }, label,
+  if (spec.title) input.title = spec.title;
+  const wrap = el(
+    "div",
+    { class: "field", dataset: { field: spec.path } },
+    label,
     el("div", { class: "input-row" }, input, spec.unit ? el("span", { class: "unit-suffix", text: spec.unit }) : null),
-    spec.help ? el("div", { class: "help", text: spec.help }) : null, err);
+    spec.help ? el("div", { class: "help", text: spec.help }) : null,
+    err,
+  );
   wrap._spec = spec;
   wrap._input = input;
   wrap._err = err;
@@ -93,21 +162,64 @@ export function field(spec) {
 function pairsWidget(id, spec) {
   const body = el("tbody");
   const box = el("div", { id, class: "pairs", role: "group", tabindex: -1 });
-  const head = el("thead", {}, el("tr", {}, spec.columns.map((c) => el("th", { text: `${c.label}${c.unit ? ` [${c.unit}]` : ""}` })), el("th", { text: "" })));
+  const head = el(
+    "thead",
+    {},
+    el(
+      "tr",
+      {},
+      spec.columns.map((c) => el("th", { text: `${c.label}${c.unit ? ` [${c.unit}]` : ""}` })),
+      el("th", { text: "" }),
+    ),
+  );
   const addRow = (pair = ["", ""]) => {
-    const cells = spec.columns.map((c, k) => el("input", { type: "number", inputmode: "decimal", step: c.step ?? "any", min: c.min, max: c.max, value: pair[k], "aria-label": `${c.label} [${c.unit || ""}] row` }));
-    const del = el("button", { type: "button", class: "icon-btn pair-del", title: "Remove row", "aria-label": "Remove row", text: "✕" });
-    const tr = el("tr", {}, cells.map((c) => el("td", {}, c)), el("td", {}, del));
-    del.addEventListener("click", () => { tr.remove(); box.dispatchEvent(new Event("input", { bubbles: true })); });
+    const cells = spec.columns.map((c, k) =>
+      el("input", {
+        type: "number",
+        inputmode: "decimal",
+        step: c.step ?? "any",
+        min: c.min,
+        max: c.max,
+        value: pair[k],
+        "aria-label": `${c.label} [${c.unit || ""}] row`,
+      }),
+    );
+    const del = el("button", {
+      type: "button",
+      class: "icon-btn pair-del",
+      title: "Remove row",
+      "aria-label": "Remove row",
+      text: "✕",
+    });
+    const tr = el(
+      "tr",
+      {},
+      cells.map((c) => el("td", {}, c)),
+      el("td", {}, del),
+    );
+    del.addEventListener("click", () => {
+      tr.remove();
+      box.dispatchEvent(new Event("input", { bubbles: true }));
+    });
     body.append(tr);
     return tr;
   };
   const add = el("button", { type: "button", class: "btn small pair-add", text: "+ Add row" });
-  add.addEventListener("click", () => { const tr = addRow(); tr.querySelector("input").focus(); box.dispatchEvent(new Event("input", { bubbles: true })); });
+  add.addEventListener("click", () => {
+    const tr = addRow();
+    tr.querySelector("input").focus();
+    box.dispatchEvent(new Event("input", { bubbles: true }));
+  });
   for (const p of spec.value || []) addRow(p);
-  box.append(el("table", { class: "tbl pairs-tbl" }, head, body), el("div", { class: "btn-row" }, add, spec.empty ? el("span", { class: "muted small", text: spec.empty }) : null));
+  box.append(
+    el("table", { class: "tbl pairs-tbl" }, head, body),
+    el("div", { class: "btn-row" }, add, spec.empty ? el("span", { class: "muted small", text: spec.empty }) : null),
+  );
   box.rows = () => Array.from(body.querySelectorAll("tr")).map((tr) => Array.from(tr.querySelectorAll("input")));
-  box.setRows = (pairs) => { body.replaceChildren(); for (const p of pairs) addRow(p); };
+  box.setRows = (pairs) => {
+    body.replaceChildren();
+    for (const p of pairs) addRow(p);
+  };
   return box;
 }
 
@@ -119,25 +231,68 @@ function pairsWidget(id, spec) {
 function pickerWidget(id, spec) {
   const body = el("tbody");
   const note = el("div", { class: "muted small picker-note" });
-  const box = el("div", { id, class: "picker", role: "group", tabindex: -1 },
-    el("div", { class: "picker-wrap" }, el("table", { class: "tbl picker-tbl" },
-      el("thead", {}, el("tr", {}, el("th", { class: "pick-col", text: "" }), spec.columns.map((c) => el("th", { text: c })))), body)), note);
+  const box = el(
+    "div",
+    { id, class: "picker", role: "group", tabindex: -1 },
+    el(
+      "div",
+      { class: "picker-wrap" },
+      el(
+        "table",
+        { class: "tbl picker-tbl" },
+        el(
+          "thead",
+          {},
+          el(
+            "tr",
+            {},
+            el("th", { class: "pick-col", text: "" }),
+            spec.columns.map((c) => el("th", { text: c })),
+          ),
+        ),
+        body,
+      ),
+    ),
+    note,
+  );
   box.setItems = (items, text = "") => {
     const keep = new Set(box.selected());
-    body.replaceChildren(...items.map((it) => {
-      const cb = el("input", { type: "checkbox", value: it.value, checked: keep.has(it.value) && !it.disabled, disabled: !!it.disabled, "aria-label": `choose ${it.title || it.value}` });
-      const tr = el("tr", { dataset: { value: it.value }, title: it.disabled || it.title, class: it.disabled ? "disabled" : undefined }, el("td", { class: "pick-col" }, cb), it.cells.map((c) => el("td", {}, c)));
-      cb.addEventListener("change", () => tr.classList.toggle("picked", cb.checked));
-      tr.addEventListener("click", (e) => { if (!cb.disabled && !e.target.closest("a, input")) cb.click(); });
-      tr.classList.toggle("picked", cb.checked);
-      return tr;
-    }));
-    if (!items.length && spec.empty) body.append(el("tr", {}, el("td", { colspan: spec.columns.length + 1, class: "muted", text: spec.empty })));
+    body.replaceChildren(
+      ...items.map((it) => {
+        const cb = el("input", {
+          type: "checkbox",
+          value: it.value,
+          checked: keep.has(it.value) && !it.disabled,
+          disabled: !!it.disabled,
+          "aria-label": `choose ${it.title || it.value}`,
+        });
+        const tr = el(
+          "tr",
+          { dataset: { value: it.value }, title: it.disabled || it.title, class: it.disabled ? "disabled" : undefined },
+          el("td", { class: "pick-col" }, cb),
+          it.cells.map((c) => el("td", {}, c)),
+        );
+        cb.addEventListener("change", () => tr.classList.toggle("picked", cb.checked));
+        tr.addEventListener("click", (e) => {
+          if (!cb.disabled && !e.target.closest("a, input")) cb.click();
+        });
+        tr.classList.toggle("picked", cb.checked);
+        return tr;
+      }),
+    );
+    if (!items.length && spec.empty)
+      body.append(el("tr", {}, el("td", { colspan: spec.columns.length + 1, class: "muted", text: spec.empty })));
     note.textContent = text;
     box.dispatchEvent(new Event("change", { bubbles: true }));
   };
   box.selected = () => Array.from(body.querySelectorAll("input:checked")).map((c) => c.value);
-  box.select = (values) => { for (const c of body.querySelectorAll("input[type=checkbox]")) { c.checked = values.includes(c.value); c.closest("tr").classList.toggle("picked", c.checked); } box.dispatchEvent(new Event("change", { bubbles: true })); };
+  box.select = (values) => {
+    for (const c of body.querySelectorAll("input[type=checkbox]")) {
+      c.checked = values.includes(c.value);
+      c.closest("tr").classList.toggle("picked", c.checked);
+    }
+    box.dispatchEvent(new Event("change", { bubbles: true }));
+  };
   box.setItems([], "");
   return box;
 }
@@ -160,7 +315,8 @@ export function fieldValue(wrap) {
   const raw = wrap._input.value;
   if (s.type === "checks") return Array.from(wrap._input.querySelectorAll("input:checked")).map((c) => c.value);
   if (s.type === "picker") return wrap._input.selected();
-  if (s.type === "pairs") return wrap._input.rows().map((r) => r.map((c) => (String(c.value).trim() === "" ? NaN : Number(c.value))));
+  if (s.type === "pairs")
+    return wrap._input.rows().map((r) => r.map((c) => (String(c.value).trim() === "" ? NaN : Number(c.value))));
   if (s.type === "select") return s.numeric ? Number(raw) : raw;
   if (s.optional && String(raw).trim() === "") return null;
   if (s.type === "text") return raw;
@@ -188,9 +344,15 @@ export function validateField(wrap) {
     const rows = wrap._input.rows();
     for (let r = 0; r < rows.length && !msg; r++) {
       for (let c = 0; c < 2 && !msg; c++) {
-        const col = s.columns[c], raw = rows[r][c].value, v = Number(raw);
+        const col = s.columns[c],
+          raw = rows[r][c].value,
+          v = Number(raw);
         if (String(raw).trim() === "" || !Number.isFinite(v)) msg = `row ${r + 1}: ${col.label} — enter a number`;
-        else if ((col.min !== undefined && v < col.min) || (col.max !== undefined && v > col.max)) msg = `row ${r + 1}: ${col.label} ${v} ${col.unit || ""} is out of range: must be between ${col.min} and ${col.max} ${col.unit || ""}`.replace(/ +/g, " ").trim();
+        else if ((col.min !== undefined && v < col.min) || (col.max !== undefined && v > col.max))
+          msg =
+            `row ${r + 1}: ${col.label} ${v} ${col.unit || ""} is out of range: must be between ${col.min} and ${col.max} ${col.unit || ""}`
+              .replace(/ +/g, " ")
+              .trim();
         if (msg) rows[r][c].classList.add("cell-invalid");
       }
     }
@@ -200,7 +362,6 @@ export function validateField(wrap) {
   setFieldError(wrap, msg);
   return msg;
 }
-
 
 export function setFieldError(wrap, msg) {
   wrap._err.textContent = msg || "";
@@ -230,7 +391,10 @@ export function buildForm(specs, { onChange } = {}) {
   for (const f of fields) f._input.addEventListener("input", () => refresh());
   for (const f of fields) f._input.addEventListener("change", () => refresh());
   const api = {
-    node, fields, byPath, formError,
+    node,
+    fields,
+    byPath,
+    formError,
     refresh,
     values: rawValues,
     visible: () => fields.filter((f) => !f.hidden),
@@ -245,7 +409,10 @@ export function buildForm(specs, { onChange } = {}) {
       if (bad) bad._input.focus();
       return !bad;
     },
-    clearErrors() { formError.textContent = ""; for (const f of fields) setFieldError(f, ""); },
+    clearErrors() {
+      formError.textContent = "";
+      for (const f of fields) setFieldError(f, "");
+    },
     /** Place a server error (ApiError) next to the field it names, in words. */
     showApiError(err, prefix = "") {
       let path = err.field || "";
@@ -253,12 +420,19 @@ export function buildForm(specs, { onChange } = {}) {
       let target = locate(path, err.message, byPath, api.visible());
       if (!target && err.message) {
         // generic fallback: an error whose field is not on this form (or absent) may still name one in its message
-        const named = api.visible().map((f) => f._spec.path).filter((p) => err.message.includes(p)).sort((a, b) => b.length - a.length);
+        const named = api
+          .visible()
+          .map((f) => f._spec.path)
+          .filter((p) => err.message.includes(p))
+          .sort((a, b) => b.length - a.length);
         if (named.length) target = byPath.get(named[0]);
       }
       const text = humanize(err);
       if (target && target._spec.type === "pairs") {
-        const rest = path.slice(target._spec.path.length + 1).split(".").map(Number);
+        const rest = path
+          .slice(target._spec.path.length + 1)
+          .split(".")
+          .map(Number);
         const row = target._input.rows()[rest[0]];
         target._input.querySelectorAll("input.cell-invalid").forEach((c) => c.classList.remove("cell-invalid"));
         if (row && Number.isInteger(rest[0])) {
@@ -277,7 +451,10 @@ export function buildForm(specs, { onChange } = {}) {
         const rows = Array.from(target._input.querySelectorAll("tbody tr")).filter((tr) => tr.querySelector("input:checked"));
         target._input.querySelectorAll("tr.row-invalid").forEach((tr) => tr.classList.remove("row-invalid"));
         const row = Number.isInteger(k) && path.length > target._spec.path.length ? rows[k] : null;
-        if (row) { row.classList.add("row-invalid"); row.scrollIntoView({ block: "nearest" }); }
+        if (row) {
+          row.classList.add("row-invalid");
+          row.scrollIntoView({ block: "nearest" });
+        }
         const name = row ? row.querySelector("td:nth-child(2)")?.textContent : "";
         setFieldError(target, row ? `chosen model ${k + 1}${name ? ` (${name})` : ""}: ${text}` : text);
         target._input.focus();
@@ -340,13 +517,21 @@ export function nest(flat) {
 
 export function debounce(fn, ms) {
   let t = null;
-  return (...args) => { clearTimeout(t); t = setTimeout(() => fn(...args), ms); };
+  return (...args) => {
+    clearTimeout(t);
+    t = setTimeout(() => fn(...args), ms);
+  };
 }
 
 export function progressBar() {
   const bar = el("div", { class: "progress-fill" });
   const label = el("span", { class: "progress-label", text: "0 %" });
-  const node = el("div", { class: "progress", role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100, "aria-valuenow": 0 }, bar, label);
+  const node = el(
+    "div",
+    { class: "progress", role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100, "aria-valuenow": 0 },
+    bar,
+    label,
+  );
   return {
     node,
     set(frac, text) {
@@ -359,7 +544,28 @@ export function progressBar() {
 }
 
 export function table(headers, rows, { cls = "" } = {}) {
-  return el("table", { class: `tbl ${cls}` },
-    el("thead", {}, el("tr", {}, headers.map((h) => el("th", { text: h })))),
-    el("tbody", {}, rows.map((r) => el("tr", {}, r.map((c) => el("td", {}, c))))));
+  return el(
+    "table",
+    { class: `tbl ${cls}` },
+    el(
+      "thead",
+      {},
+      el(
+        "tr",
+        {},
+        headers.map((h) => el("th", { text: h })),
+      ),
+    ),
+    el(
+      "tbody",
+      {},
+      rows.map((r) =>
+        el(
+          "tr",
+          {},
+          r.map((c) => el("td", {}, c)),
+        ),
+      ),
+    ),
+  );
 }

@@ -1,0 +1,96 @@
+"""Metrics of a cruise run: max deviation, RMSE (Eq. 27), a robust recovery time, throttle use.
+
+Recovery time.  A band crossing is a fragile event: a speed hovering at the band's edge, or
+one encoder-noise spike, would move "the last sample outside the band" by the length of the
+whole ramp.  So:
+
+* excursions outside the band are counted only when they last at least ``min_dwell_s``,
+  and gaps inside the band shorter than ``min_dwell_s`` do not end an excursion (chatter at
+  the edge is one excursion);
+* the clock starts when the load stops changing (the end of a ramp, the last step): the
+  controller cannot have recovered while the disturbance is still moving;
+* ``recovery_time_s`` is the end of the last counted excursion after that instant (0 when
+  the speed is inside the band from then on), and the run has ``recovered`` when it then
+  stays inside for at least ``min_dwell_s`` before the end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from engine_core.simulation import SimulationResult
+
+#: Minimum dwell [s]: 50 samples at 1 kHz, five times the 40 Hz speed filter's time constant
+#: (4 ms), so a noise spike never counts, yet a tenth of the shortest load transient (0.5 s)
+#: of the paper's profiles, so a real excursion always does.
+MIN_DWELL_S = 0.05
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """Recovery of a speed error into its band after the load settled."""
+
+    recovery_time_s: float
+    recovered: bool
+    load_settled_s: float
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the True runs of ``mask`` (stop exclusive)."""
+    if not mask.any():
+        return []
+    d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def recovery(
+    time_s: np.ndarray, error_rpm: np.ndarray, band_rpm: float, load_settled_s: float, min_dwell_s: float = MIN_DWELL_S
+) -> Recovery:
+    """Robust recovery time (see the module docstring) of ``error_rpm`` sampled at ``time_s``."""
+    dt = float(time_s[1] - time_s[0]) if len(time_s) > 1 else 1e-3
+    n_dwell = max(round(min_dwell_s / dt), 1)
+    outside = np.abs(error_rpm) > band_rpm
+    # Close short gaps inside the band, then drop short excursions.
+    for a, b in _runs(~outside):
+        if b - a < n_dwell and a > 0 and b < len(outside):
+            outside[a:b] = True
+    counted = [(a, b) for a, b in _runs(outside) if b - a >= n_dwell]
+    after = [(a, b) for a, b in counted if time_s[b - 1] >= load_settled_s]
+    if not after:
+        return Recovery(0.0, True, load_settled_s)
+    end = after[-1][1]
+    recovered = bool(len(time_s) - end >= n_dwell)
+    return Recovery(float(time_s[end - 1] + dt - load_settled_s), recovered, load_settled_s)
+
+
+def load_settled_s(time_s: np.ndarray, load_nm: np.ndarray, tol_nm: float = 1e-6) -> float:
+    """The last time the load torque changed (0 for a constant load)."""
+    moving = np.flatnonzero(np.abs(np.diff(load_nm)) > tol_nm)
+    return float(time_s[moving[-1] + 1]) if len(moving) else float(time_s[0])
+
+
+def cruise_metrics(result: SimulationResult, speed_rpm: float, band_rpm: float, max_throttle_deg: float) -> dict[str, Any]:
+    """Max deviation, reference-tracking RMSE (Eq. 27), recovery time, peak throttle, saturation time, throttle rate."""
+    ch = result.channels
+    t = ch["time_s"]
+    err = ch["speed_rpm"] - speed_rpm
+    rec = recovery(t, err, band_rpm, load_settled_s(t, ch["load_torque_nm"]))
+    thr = ch["throttle_command_deg"]
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1e-3
+    return {
+        "max_deviation_rpm": float(np.max(np.abs(err))),
+        "rmse_rpm": float(np.sqrt(np.mean(err**2))),
+        "rmse_window_s": [float(t[0]), float(t[-1] + dt)],
+        "recovery_time_s": rec.recovery_time_s if rec.recovered else None,
+        "recovery_from_s": rec.load_settled_s,
+        "recovered": rec.recovered,
+        "band_rpm": band_rpm,
+        "min_dwell_s": MIN_DWELL_S,
+        "peak_throttle_deg": float(np.max(thr)),
+        "max_throttle_rate_deg_per_s": float(np.max(np.abs(np.diff(thr))) / dt) if len(thr) > 1 else 0.0,
+        "saturation_time_s": float(np.sum((thr >= max_throttle_deg - 1e-9) | (thr <= 1e-9)) * dt),
+        "status": result.status,
+    }

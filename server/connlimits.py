@@ -1,0 +1,157 @@
+"""Connection limits below the ASGI app: slow or unfinished request headers, and WebSocket streams.
+
+uvicorn has no deadline for a request's headers: a client that opens a connection and
+sends a header line every few seconds (slowloris) holds it forever, and enough of them hold
+every file descriptor.  :func:`limited_http_protocol` builds a subclass of uvicorn's
+httptools protocol that
+
+* closes a connection whose request headers are not complete ``header_timeout_s`` after
+  its first byte (or after the connection opened), and
+* refuses (closes at once) a new connection while ``max_incomplete`` connections are still
+  sending headers, and
+* closes a connection whose request body stops arriving: no body byte for ``header_timeout_s``
+  while the server is reading (2050 connections that sent one byte of a 100-byte body held every
+  slot of ``max_connections``, and everyone else got 503, for as long as they stayed open).
+
+:class:`StreamSlots` caps the WebSocket streams open at once, in total and per user (the
+stream route holds a slot for as long as its socket is open).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections import Counter
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import Depends
+from fastapi.exceptions import WebSocketException
+from starlette.requests import HTTPConnection
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+from server.principal import current_principal
+
+
+def limited_http_protocol(max_incomplete: int, header_timeout_s: float) -> type[HttpToolsProtocol]:
+    """An :class:`HttpToolsProtocol` subclass enforcing the two header limits (see the module docstring)."""
+    incomplete: set[Any] = set()
+
+    class LimitedHttpToolsProtocol(HttpToolsProtocol):
+        _deadline: asyncio.TimerHandle | None = None
+        _body_deadline: asyncio.TimerHandle | None = None
+
+        def _arm_body(self) -> None:
+            self._disarm_body()
+            self._body_deadline = self.loop.call_later(header_timeout_s, self._body_overdue)
+
+        def _disarm_body(self) -> None:
+            if self._body_deadline is not None:
+                self._body_deadline.cancel()
+                self._body_deadline = None
+
+        def _body_overdue(self) -> None:
+            self._body_deadline = None
+            cycle = self.cycle
+            if cycle is None or not cycle.more_body or cycle.response_complete or self.transport.is_closing():
+                return
+            if self.flow.read_paused:  # the server stopped reading (the app has not taken the body yet): not the client's delay
+                self._arm_body()
+                return
+            self.transport.close()
+
+        def _track(self) -> None:
+            incomplete.add(self)
+            if self._deadline is not None:
+                self._deadline.cancel()
+            self._deadline = self.loop.call_later(header_timeout_s, self._headers_overdue)
+
+        def _untrack(self) -> None:
+            incomplete.discard(self)
+            if self._deadline is not None:
+                self._deadline.cancel()
+                self._deadline = None
+
+        def _headers_overdue(self) -> None:
+            if self in incomplete:
+                self._untrack()
+                self.transport.close()
+
+        def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+            super().connection_made(transport)
+            if len(incomplete) >= max_incomplete:
+                transport.close()
+                return
+            self._track()
+
+        def on_message_begin(self) -> None:
+            super().on_message_begin()
+            if self not in incomplete:
+                self._track()
+
+        def on_headers_complete(self) -> None:
+            self._untrack()
+            super().on_headers_complete()
+            if not self.parser.should_upgrade():
+                self._arm_body()  # a request without a body completes at once and disarms it
+
+        def on_body(self, body: bytes) -> None:
+            super().on_body(body)
+            self._arm_body()
+
+        def on_message_complete(self) -> None:
+            self._disarm_body()
+            super().on_message_complete()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self._untrack()
+            self._disarm_body()
+            super().connection_lost(exc)
+
+    return LimitedHttpToolsProtocol
+
+
+class StreamSlots:
+    """Count open streams, in total and per user; refuse one over either cap."""
+
+    def __init__(self, max_total: int, max_per_user: int) -> None:
+        self.max_total, self.max_per_user = max_total, max_per_user
+        self._per_user: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def acquire(self, user: str) -> str | None:
+        """Take a slot for ``user``; the reason it is refused, or ``None``."""
+        with self._lock:
+            total = sum(self._per_user.values())
+            if total >= self.max_total:
+                return f"{self.max_total} streams are open (ws_max_connections); try again later"
+            if self._per_user[user] >= self.max_per_user:
+                return f"{user} has {self.max_per_user} streams open (ws_max_user_connections); close one"
+            self._per_user[user] += 1
+            return None
+
+    def release(self, user: str) -> None:
+        with self._lock:
+            self._per_user[user] -= 1
+            if self._per_user[user] <= 0:
+                del self._per_user[user]
+
+    def open_count(self) -> int:
+        with self._lock:
+            return sum(self._per_user.values())
+
+
+async def _stream_slot(conn: HTTPConnection) -> AsyncIterator[None]:
+    slots: StreamSlots = conn.app.state.stream_slots
+    user = current_principal().username
+    refused = slots.acquire(user)
+    if refused:
+        raise WebSocketException(code=4429, reason=refused[:120])
+    try:
+        yield
+    finally:
+        slots.release(user)
+
+
+#: Dependency of the stream route (after its permission): holds a slot while the socket is open.
+stream_slot = Depends(_stream_slot, scope="function")

@@ -1,0 +1,252 @@
+"""Keyset cursors of the run list: an opaque token saying where the next page starts.
+
+Every sort of the list ends its pages with a cursor holding the sort, the last item's sort value
+and its id; the next page is the rows after that pair in the sort's order, read straight from
+the list's index however deep the page (``OFFSET`` reads and drops every row before it).  The
+tie-break ``id`` runs in the sort's direction, so ``(column, id)`` compares as one row value.
+
+A nullable column (``wall_duration_s``: NULL until a run has finished) places its NULLs as SQLite
+does on both back ends: first ascending, last descending.  A row comparison never selects a NULL,
+so the rows after a cursor are then up to two *segments*, each one range of the column's index
+read in the index's own order: the NULL rows (ordered by id alone) and the non-NULL rows (by
+``(column, id)``).  Within one segment where NULLs go does not matter, so each segment is ordered
+as the plain index (``ASC`` / ``DESC`` with the database's default NULL placement) and PostgreSQL
+reads it from ``ix_runs_list_wall_duration`` forwards or backwards; the caller takes the segments
+in the order :func:`segments` gives them, which is the sort's order.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import ColumnElement, and_, or_, tuple_, union_all
+from sqlmodel import select
+from sqlmodel.sql.expression import Select
+
+from server.db import RunRow
+from server.errors import Unprocessable
+
+
+@dataclass(frozen=True)
+class ListSort:
+    """One sort of the run list: its column, direction, and whether the column can be NULL."""
+
+    column: str
+    descending: bool
+    nullable: bool = False
+
+    @property
+    def direction(self) -> str:
+        """``DESC`` or ``ASC`` (SQL)."""
+        return "DESC" if self.descending else "ASC"
+
+
+#: Sort key of ``GET /api/runs`` -> its column and direction; every sort pages by cursor.
+KEYSET_SORTS: dict[str, ListSort] = {
+    "created_at": ListSort("created_at", descending=False),
+    "-created_at": ListSort("created_at", descending=True),
+    "duration": ListSort("sim_duration_s", descending=False),
+    "-duration": ListSort("sim_duration_s", descending=True),
+    "wall_duration": ListSort("wall_duration_s", descending=False, nullable=True),
+    "-wall_duration": ListSort("wall_duration_s", descending=True, nullable=True),
+}
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One index range of a list page.
+
+    ``null`` is ``True`` for the column's NULL rows, ``False`` for its non-NULL rows and ``None`` for
+    a column that is never NULL (no test).  ``after`` is the cursor's ``(value, id)`` when the range
+    starts after it (for the NULL segment only the id bounds it), ``None`` when the range starts at
+    its beginning.
+    """
+
+    null: bool | None
+    after: tuple[Any, str] | None = None
+
+
+def segments(sort: str, after: tuple[Any, str] | None) -> list[Segment]:
+    """The segments holding the rows after ``after`` (``None``: the whole list), in the sort's order."""
+    key = KEYSET_SORTS[sort]
+    if not key.nullable:
+        return [Segment(None, after)]
+    nulls_first = not key.descending
+    if after is None:
+        return [Segment(True), Segment(False)] if nulls_first else [Segment(False), Segment(True)]
+    if after[0] is None:  # the cursor is inside the NULL segment
+        return [Segment(True, after), Segment(False)] if nulls_first else [Segment(True, after)]
+    return [Segment(False, after)] if nulls_first else [Segment(False, after), Segment(True)]
+
+
+def segment_sql(sort: str, segment: Segment, bind: Callable[[Any], Any] = lambda v: v) -> tuple[list[str], list[Any]]:
+    """SQL conditions (``?`` parameters) and their values selecting ``segment``; ``bind`` converts the sort value."""
+    key = KEYSET_SORTS[sort]
+    op = "<" if key.descending else ">"
+    conds: list[str] = []
+    params: list[Any] = []
+    if segment.null is True:
+        conds.append(f"{key.column} IS NULL")
+    elif segment.null is False:
+        conds.append(f"{key.column} IS NOT NULL")
+    if segment.after is not None:
+        value, run_id = segment.after
+        if segment.null is True:
+            conds.append(f"id {op} ?")
+            params.append(run_id)
+        else:
+            conds.append(f"({key.column}, id) {op} (?, ?)")
+            params += [bind(value), run_id]
+    return conds, params
+
+
+def segment_clauses(sort: str, segment: Segment, column: Any, id_column: Any) -> list[ColumnElement[bool]]:
+    """:func:`segment_sql` as SQLAlchemy clauses on the mapped ``column`` and ``id_column``."""
+    key = KEYSET_SORTS[sort]
+    clauses: list[ColumnElement[bool]] = []
+    if segment.null is True:
+        clauses.append(column.is_(None))
+    elif segment.null is False:
+        clauses.append(column.is_not(None))
+    if segment.after is not None:
+        value, run_id = segment.after
+        if segment.null is True:
+            clauses.append(id_column < run_id if key.descending else id_column > run_id)
+        else:
+            row, bound = tuple_(column, id_column), tuple_(value, run_id)
+            clauses.append(row < bound if key.descending else row > bound)
+    return [and_(*clauses)] if clauses else []
+
+
+def page_sql(
+    sort: str,
+    after: tuple[Any, str] | None,
+    where: Sequence[str],
+    params: Sequence[Any],
+    columns: Sequence[str],
+    limit: int,
+    offset: int = 0,
+    bind: Callable[[Any], Any] = lambda v: v,
+) -> tuple[str, list[Any]]:
+    """One statement (``?`` parameters) reading ``limit`` rows of ``columns`` after ``after`` and ``offset``.
+
+    ``where`` and ``params`` are the list's filters.  A sort over a nullable column reads each of its
+    segments from the index (each at most ``offset + limit`` rows) and orders their union.
+    """
+    key = KEYSET_SORTS[sort]
+    cols = ", ".join(columns)
+    parts = []
+    for seg in segments(sort, after):
+        conds, seg_params = segment_sql(sort, seg, bind)
+        sql = f"SELECT {cols} FROM runs WHERE {' AND '.join([*where, *conds]) or 'TRUE'} ORDER BY {key.column} {key.direction}, id {key.direction}"
+        parts.append((sql, [*params, *seg_params]))
+    if len(parts) == 1:
+        return f"{parts[0][0]} LIMIT ? OFFSET ?", [*parts[0][1], limit, offset]
+    union = " UNION ALL ".join(f"SELECT * FROM ({sql} LIMIT ?)" for sql, _ in parts)
+    nulls = "LAST" if key.descending else "FIRST"
+    union_params = [v for _, p in parts for v in (*p, offset + limit)]
+    return (
+        f"{union} ORDER BY {key.column} {key.direction} NULLS {nulls}, id {key.direction} LIMIT ? OFFSET ?",
+        [*union_params, limit, offset],
+    )
+
+
+def _order(source: Any, key: ListSort, *, nulls: bool) -> tuple[Any, Any]:
+    """``ORDER BY`` of ``key`` on ``source``'s columns; ``nulls`` places NULLs as the list does (else the default)."""
+    column, id_column = source.c[key.column], source.c.id
+    if key.descending:
+        return (column.desc().nulls_last() if nulls and key.nullable else column.desc()), id_column.desc()
+    return (column.asc().nulls_first() if nulls and key.nullable else column.asc()), id_column.asc()
+
+
+def page_select(
+    sort: str,
+    after: tuple[Any, str] | None,
+    where: Sequence[Any],
+    columns: Sequence[str],
+    limit: int,
+    offset: int = 0,
+    *,
+    source: Any = None,
+) -> Select[*tuple[Any, ...]]:
+    """:func:`page_sql` as a SQLAlchemy statement on the ``runs`` table or a ``source`` with its columns (a CTE)."""
+    key = KEYSET_SORTS[sort]
+    source = RunRow.__table__ if source is None else source  # type: ignore[attr-defined]
+    selects: list[Select[*tuple[Any, ...]]] = [
+        Select(*(source.c[c] for c in columns))
+        .where(*where, *segment_clauses(sort, seg, source.c[key.column], source.c.id))
+        .order_by(*_order(source, key, nulls=False))
+        for seg in segments(sort, after)
+    ]
+    if len(selects) == 1:
+        return selects[0].offset(offset).limit(limit)
+    subs = [s.limit(offset + limit).subquery() for s in selects]
+    u = union_all(*(select(*sub.c) for sub in subs)).subquery()
+    return Select(*(u.c[c] for c in columns)).order_by(*_order(u, key, nulls=True)).offset(offset).limit(limit)
+
+
+def _matches(source: Any, pattern: str) -> ColumnElement[bool]:
+    return or_(source.c.label.ilike(pattern, escape="\\"), source.c.notes.ilike(pattern, escape="\\"))
+
+
+def search_select(
+    sort: str,
+    after: tuple[Any, str] | None,
+    where: Sequence[Any],
+    pattern: str,
+    columns: Sequence[str],
+    limit: int,
+    offset: int = 0,
+) -> Select[*tuple[Any, ...]]:
+    """A page of a text search (``label`` or ``notes`` ILIKE ``pattern``) whose matches are few, from the trigram indexes.
+
+    Reading the list's index in order and filtering stops early when matches are dense among the
+    first rows and reads most of the history when they are rare there; PostgreSQL's planner assumes
+    matches spread evenly over the order and can take that plan for matches that are all old
+    (16 000 rows read of 20 000 for 1 026 matches, 60 000 of 100 000 at 100 k runs).  This
+    statement collects the matches through the trigram indexes in a ``MATERIALIZED`` CTE of ids and
+    sort values (no ordered index scan can be chosen for it), sorts only them and reads the page's
+    rows by id.  The caller uses it when the list's capped count says the matches are at most the
+    cap, which bounds its work; for more matches the planner's own statement is kept.
+    """
+    key = KEYSET_SORTS[sort]
+    table = RunRow.__table__  # type: ignore[attr-defined]
+    found = Select(table.c.id, table.c[key.column]).where(*where, _matches(table, pattern)).cte("matches")
+    page = page_select(sort, after, [], ("id", key.column), limit, offset, source=found.prefix_with("MATERIALIZED")).subquery()
+    return Select(*(table.c[c] for c in columns)).join(page, page.c.id == table.c.id).order_by(*_order(page, key, nulls=True))
+
+
+def encode_cursor(sort: str, value: Any, run_id: str) -> str:
+    """The cursor after the item with sort ``value`` (``None`` for a NULL of a nullable sort) and ``run_id``."""
+    v = value.isoformat() if isinstance(value, datetime) else None if value is None else float(value)
+    raw = json.dumps([sort, v, run_id], separators=(",", ":")).encode()
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
+
+
+def decode_cursor(token: str, sort: str) -> tuple[Any, str]:
+    """``(value, id)`` of a cursor made for ``sort``; a 422 naming ``cursor`` for anything else."""
+    if sort not in KEYSET_SORTS:
+        raise Unprocessable(f"a cursor pages only the sorts {', '.join(KEYSET_SORTS)}; not sort={sort}", field="cursor")
+    key = KEYSET_SORTS[sort]
+    bad = Unprocessable("not a cursor of this list; pass next_cursor of the previous page unchanged", field="cursor")
+    try:
+        made_for, value, run_id = json.loads(base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)))
+    except (ValueError, TypeError) as exc:
+        raise bad from exc
+    if made_for != sort:
+        raise Unprocessable(f"this cursor was made for sort={made_for}, not sort={sort}", field="cursor")
+    try:
+        if value is None and not key.nullable:
+            raise ValueError("a NULL sort value for a column that is never NULL")
+        if value is not None:
+            value = datetime.fromisoformat(value) if key.column == "created_at" else float(value)
+        if not isinstance(run_id, str):
+            raise TypeError("the id of a cursor is a string")
+    except (ValueError, TypeError) as exc:
+        raise bad from exc
+    return value, run_id

@@ -1,0 +1,46 @@
+"""Unknown query parameters are refused (422 naming the parameter and the allowed ones), on every HTTP route.
+
+One app-wide dependency (:func:`refuse_unknown_query`, installed by the app factory) reads the matched
+route's declared query parameters, its dependencies' included, so a misspelt ``?start_s=`` on a route
+that takes ``t0`` is an error instead of a silently ignored filter.
+"""
+
+from __future__ import annotations
+
+from fastapi.dependencies import utils as dependency_utils
+from fastapi.dependencies.models import Dependant
+from fastapi.routing import APIRoute
+from starlette.requests import HTTPConnection
+
+from server.errors import Unprocessable
+
+_ALLOWED: dict[int, frozenset[str]] = {}
+
+
+def allowed_query(route: APIRoute) -> frozenset[str]:
+    """The query parameter names ``route`` declares (by alias), its dependencies' included."""
+    key = id(route)
+    names = _ALLOWED.get(key)
+    if names is None:
+        fields = []
+        todo: list[Dependant] = [route.dependant]
+        while todo:
+            dependant = todo.pop()
+            fields.extend(dependant.query_params)
+            todo.extend(dependant.dependencies)
+        # a pydantic model declared as Query(...) stands for its fields (FastAPI's own flattening)
+        flat = dependency_utils._get_flat_fields_from_params(fields)
+        names = _ALLOWED[key] = frozenset(f.alias for f in flat)
+    return names
+
+
+async def refuse_unknown_query(conn: HTTPConnection) -> None:
+    """Dependency: a 422 on ``field`` = the first query parameter the matched route does not declare."""
+    route = conn.scope.get("route")
+    if conn.scope["type"] != "http" or not isinstance(route, APIRoute) or not conn.query_params:
+        return
+    allowed = allowed_query(route)
+    for name in conn.query_params:
+        if name not in allowed:
+            allowed_text = ", ".join(sorted(allowed)) if allowed else "none"
+            raise Unprocessable(f"unknown query parameter {name!r}; this endpoint takes: {allowed_text}", field=name)

@@ -1,0 +1,65 @@
+"""The interactive tuner's numerics on a known plant (closed forms: integral action, the static
+throttle a load needs) and its robustness knob."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+from engine_core.config import parse_run_config
+from engine_core.control.pid import PIDGains
+from engine_core.control.tuner import tune_point
+from engine_core.errors import ConfigError
+from engine_core.identification.metrics import FitReport
+from engine_core.identification.n4sid import StateSpaceModel
+
+GAIN_NM_PER_DEG = 13.0
+
+
+@pytest.fixture(scope="module")
+def model() -> StateSpaceModel:
+    """13 Nm/deg through a 50 ms lag and 40 ms of input delay at 100 Hz (the 5 deg point's shape)."""
+    sys = ct.ss(ct.sample_system(ct.tf([GAIN_NM_PER_DEG], [0.05, 1.0]), 0.01))
+    return StateSpaceModel(
+        dt_s=0.01,
+        a=np.asarray(sys.A),
+        b=np.asarray(sys.B),
+        c=np.asarray(sys.C),
+        d=np.asarray(sys.D),
+        x0=np.zeros(1),
+        input_delay=4,
+        report=FitReport(fit_percent=97.0),
+    )
+
+
+def test_tuning_meets_the_target_and_integral_action_closes_both_responses(model: StateSpaceModel) -> None:
+    res = tune_point(model, ms_target=1.5, load_step_nm=10.0)
+    assert res.report.stable and 1.45 <= res.report.ms <= 1.5 * 1.001
+    assert res.reference_speed_rpm[-1] == pytest.approx(1.0, abs=0.03)  # no steady error after a reference step
+    assert res.load_speed_rpm[-1] == pytest.approx(0.0, abs=0.05 * abs(min(res.load_speed_rpm)))
+    # steady state: the engine carries the load (the shaft's B w -> 0), so the throttle is T_load / gain
+    assert res.load_throttle_deg[-1] == pytest.approx(10.0 / GAIN_NM_PER_DEG, rel=0.03)
+    assert len(res.frequency_hz) == len(res.loop_magnitude_db) == len(res.loop_phase_deg)
+
+
+def test_a_higher_ms_target_gives_a_faster_less_robust_loop(model: StateSpaceModel) -> None:
+    slow, fast = tune_point(model, ms_target=1.3), tune_point(model, ms_target=2.0)
+    assert fast.report.crossover_rad_s > slow.report.crossover_rad_s
+    assert fast.gains.ki_deg_per_rpm_s > slow.gains.ki_deg_per_rpm_s
+    assert min(fast.load_speed_rpm) > min(slow.load_speed_rpm)  # a smaller dip under the same load step
+    assert fast.report.phase_margin_deg < slow.report.phase_margin_deg
+
+
+def test_hand_set_gains_are_analysed_as_given(model: StateSpaceModel) -> None:
+    g = PIDGains(0.004, 0.02, 0.0004, 0.01)
+    res = tune_point(model, gains=g)
+    assert res.gains == g and res.ms_target is None and res.report.ms > 1.0
+
+
+def test_saved_gains_must_name_a_scheduling_point() -> None:
+    cfg = parse_run_config({"kind": "cruise", "gains": [{"throttle_deg": 5, "kp_deg_per_rpm": 0.005, "ki_deg_per_rpm_s": 0.03}]})
+    assert cfg.gains[0].throttle_deg == 5.0  # type: ignore[union-attr]
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config({"kind": "cruise", "gains": [{"throttle_deg": 7, "kp_deg_per_rpm": 0.005, "ki_deg_per_rpm_s": 0.03}]})
+    assert exc.value.field == "gains.0.throttle_deg" and "not a scheduling point" in exc.value.message
