@@ -28,13 +28,17 @@ def live_state(base: str, rid: str) -> dict:
 
 def wait_readout(base: str, rid: str, name: str, target: float, tol: float, timeout_s: float = 60.0) -> float:
     deadline = time.monotonic() + timeout_s
-    value = float("nan")
+    state: dict = {}
     while time.monotonic() < deadline:
-        value = live_state(base, rid)["readouts"].get(name, float("nan"))
+        state = live_state(base, rid)
+        value = state["readouts"].get(name, float("nan"))
         if abs(value - target) < tol:
             return value
         time.sleep(0.2)
-    raise AssertionError(f"{name} = {value}, not within {tol} of {target}")
+    run = httpx.get(f"{base}/api/runs/{rid}").json()
+    ended = [(e["kind"], e["message"]) for e in run.get("events", [])]
+    raise AssertionError(f"{name} not within {tol} of {target}: state {state.get('state')}, readouts {state.get('readouts')}, "
+                         f"run {run.get('status')} ({run.get('reason')}), events {ended}")
 
 
 @pytest.fixture(scope="module")
