@@ -176,6 +176,8 @@ class LiveManager:
         run = self._require(run_id)
         with run.lock:
             lapsed = run.lease_token is None or run.lease_expires <= time.monotonic()
+            if token is None and lapsed:
+                return  # no lease is held: nothing to give back
             if token is not None and lapsed and (token in run.released or token == run.lease_token):
                 run.released.add(token)
                 run.lease_token, run.lease_expires, run.lease_holder = None, 0.0, None
@@ -259,12 +261,15 @@ class LiveManager:
             return len(session.acknowledge(by=by, at=utcnow().isoformat(timespec="seconds")))
 
     def pause(self, run_id: str, token: str | None, *, paused: bool, by: str = "operator") -> None:
-        """Pause (hold) or resume a live sequence; idempotent: paused again, or resumed while running, changes nothing."""
+        """Pause (hold) or resume a live sequence; idempotent: paused again, or resumed while running, changes nothing.
+
+        A session without a sequence refuses both (409 on ``sequence``): it has nothing to hold or release.
+        """
         run = self._require(run_id)
-        if paused and run.runner is None:
+        if run.runner is None:
             raise Conflict(
-                "this session runs no sequence: pause holds a sequence's step and its dwell clock; "
-                "a session without one holds its demand by itself (start it with a sequence to pause)",
+                f"this session runs no sequence: {'pause' if paused else 'resume'} holds or releases a sequence's step "
+                "and its dwell clock; a session without one holds its demand by itself (start it with a sequence to pause)",
                 field="sequence",
             )
         with self._acting(run_id, token) as session:

@@ -4,13 +4,16 @@ When the history is PostgreSQL shared by replicas, a session runs on the replica
 a request that reaches another replica is forwarded there (:meth:`LiveFacade.serve_forwarded`
 answers it on the owner).
 
-**Idempotent actions.** Stop, e-stop, lease release, pause and resume may be repeated: once one has
-taken effect, the same request again answers 2xx with the same state.  A stop or e-stop of a session
+**Idempotent actions.** Stop, e-stop, cancel, lease release, pause and resume may be repeated: once one
+has taken effect, the same request again answers 2xx with the same state.  A stop or e-stop of a session
 that has ended answers the session's final status (``stopped``, ``e_stopped``, ``tripped``, ...); an
-e-stop of a session already in its safe state answers ``e_stopped``; a release when no lease is held (or
+e-stop of a session already in its safe state answers ``e_stopped``; a cancel of a cancelled run answers
+``cancelled``; a release when no lease is held (with or without a token of one given back or lapsed, or
 after the session ended) is a 204; a pause of a paused session or a resume of a running one answers the
-unchanged state.  Pause holds a live *sequence* (its dwell clock): a session without one refuses it
-(409 on ``sequence``).  An action on a run that is not a live session is a 409 ``wrong_kind``.
+unchanged state.  Pause and resume hold and release a live *sequence* (its dwell clock): a session without
+one refuses both (409 on ``sequence``).  Renewing the lease with its own token needs no ``takeover``;
+taking a held lease without its token does, whoever asks (the token, not the name, says who holds it).
+An action on a run that is not a live session is a 409 ``wrong_kind``.
 """
 
 from __future__ import annotations
@@ -38,8 +41,10 @@ class LiveFacade:
         self.ctx = ctx
 
     def cancel(self, run_id: str) -> S.RunStatusPublic:
-        """Cancel a queued/running job (a live session is stopped)."""
+        """Cancel a queued/running job (a live session is stopped); idempotent: a cancelled run answers ``cancelled``."""
         row = self.ctx.row(run_id)
+        if row.status == "cancelled":
+            return S.RunStatusPublic(id=run_id, status="cancelled")
         if row.status not in ACTIVE_STATUSES:
             raise Conflict(f"run {run_id} is already {row.status}", field="status")
         if (owner := self._live_elsewhere(row)) is not None:

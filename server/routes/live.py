@@ -20,13 +20,17 @@ _ERR: dict[int | str, dict[str, Any]] = {404: {}, 409: {}}
 
 @router.post("/{run_id}/lease", responses=_ERR, dependencies=[require("operator", audit="live.lease")])
 def take_lease(run_id: str, service: Service, x_lease_token: LeaseToken = None, takeover: bool = False) -> S.LeasePublic:
-    """Take the control lease, or renew it by sending the current token; ``takeover=true`` takes it from its
-    holder (who is told, and sees a ``lease_takeover`` event)."""
+    """Take the control lease, or renew it by sending the current token (no ``takeover`` needed); a held lease
+    is taken without its token only with ``takeover=true``, whoever asks (the token says who holds it): its
+    holder is told, and sees a ``lease_takeover`` event."""
     return service.sessions.lease(run_id, x_lease_token, takeover=takeover)
 
 
 @router.delete("/{run_id}/lease", status_code=204, responses=_ERR, dependencies=[require("operator", audit="live.release")])
 def release_lease(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> Response:
+    """Give the lease back; idempotent: a 204 when no lease is held (with or without a token) or the session ended.
+
+    A lease held by another client (another token, or none sent) is a 409 naming ``X-Lease-Token``."""
     service.sessions.release(run_id, x_lease_token)
     return Response(status_code=204)
 
@@ -71,12 +75,15 @@ def acknowledge_alarms(run_id: str, service: Service, x_lease_token: LeaseToken 
 
 @router.post("/{run_id}/pause", responses=_ERR, dependencies=[require("operator", audit="live.pause")])
 def pause_session(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
-    """Hold the present demand (a running sequence stops counting); needs the lease."""
+    """Hold a live sequence's step and its dwell clock (needs the lease); idempotent: a paused session answers
+    its unchanged state.  A session without a sequence is a 409 naming ``sequence`` (as for resume)."""
     return service.sessions.live_action(run_id, x_lease_token, "pause")
 
 
 @router.post("/{run_id}/resume", responses=_ERR, dependencies=[require("operator", audit="live.resume")])
 def resume_session(run_id: str, service: Service, x_lease_token: LeaseToken = None) -> LS.LiveStatePublic:
+    """Release a paused live sequence (needs the lease); idempotent: a running session answers its unchanged
+    state.  A session without a sequence is a 409 naming ``sequence`` (as for pause)."""
     return service.sessions.live_action(run_id, x_lease_token, "resume")
 
 

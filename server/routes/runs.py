@@ -170,6 +170,8 @@ def delete_run(run_id: str, service: Service) -> Response:
     dependencies=[require("engineer", audit="run.cancel", owner=True)],
 )
 def cancel_run(run_id: str, service: Service) -> S.RunStatusPublic:
+    """Cancel a queued or running run (a live session ends as ``cancelled``); idempotent: a cancelled run
+    answers ``cancelled``.  A run that ended otherwise is a 409 naming ``status``."""
     return service.sessions.cancel(run_id)
 
 

@@ -99,6 +99,37 @@ def test_stop_estop_release_pause_resume_repeat_with_2xx_and_the_same_state(http
     assert http.delete(f"{live}/lease", headers=hdr).status_code == 204  # the lease ended with the session
 
 
+def test_release_and_cancel_repeat_with_2xx_renewal_needs_no_takeover_and_resume_needs_a_sequence(http: httpx.Client) -> None:
+    rid, hdr = _live(http, LIVE)
+    live = f"/api/runs/{rid}"
+    for _ in range(2):  # the holder renews with its own token: no takeover, the same token
+        r = http.post(f"{live}/lease", headers=hdr)
+        assert r.status_code == 200 and r.json()["token"] == hdr["X-Lease-Token"], r.text
+    # a held lease is taken without its token only with takeover, whoever asks (the token says who holds it)
+    err = _error(http.post(f"{live}/lease"), 409)
+    assert err["field"] == "X-Lease-Token" and "takeover=true" in err["message"]
+    assert _error(http.delete(f"{live}/lease"), 409)["field"] == "X-Lease-Token"  # held: a release needs its token
+    for action in ("pause", "resume"):  # both refuse a session without a sequence, naming why
+        err = _error(http.post(f"{live}/{action}", headers=hdr), 409)
+        assert err["field"] == "sequence" and "runs no sequence" in err["message"], (action, err)
+    assert http.delete(f"{live}/lease", headers=hdr).status_code == 204
+    assert http.delete(f"{live}/lease").status_code == 204  # no lease held: without a token the same 204
+    r = http.post(f"{live}/cancel")
+    assert r.status_code == 202 and r.json() == {"id": rid, "status": "cancelling"}, r.text
+    assert wait_terminal(http, rid)["status"] == "cancelled"
+    for _ in range(2):  # cancelled already: the same answer, as a repeated stop or e-stop gives its final status
+        r = http.post(f"{live}/cancel")
+        assert r.status_code == 202 and r.json() == {"id": rid, "status": "cancelled"}, r.text
+    assert http.delete(f"{live}/lease").status_code == 204  # the lease ended with the session
+    paths = http.get("/openapi.json").json()["paths"]
+    for path, method, words in (
+        ("/api/runs/{run_id}/resume", "post", "409 naming ``sequence``"),
+        ("/api/runs/{run_id}/cancel", "post", "idempotent"),
+        ("/api/runs/{run_id}/lease", "delete", "idempotent"),
+    ):
+        assert words in paths[path][method]["description"], (path, paths[path][method].get("description"))
+
+
 def test_pause_of_a_session_without_a_sequence_is_a_409_naming_why(http: httpx.Client) -> None:
     rid, hdr = _live(http, LIVE)
     err = _error(http.post(f"/api/runs/{rid}/pause", headers=hdr), 409)

@@ -174,7 +174,8 @@ def test_a_live_session_is_operated_through_the_replica_that_does_not_run_it(
     assert ramps.status_code == 200 and ramps.json()["ramps"]["speed_rpm_per_s"] == 500.0, ramps.text
     paused = other.post(f"/api/runs/{rid}/pause", headers=hdr)  # forwarded: the owner's refusal, as it gave it
     assert paused.status_code == 409 and paused.json()["error"]["field"] == "sequence", paused.text
-    assert other.post(f"/api/runs/{rid}/resume", headers=hdr).json()["state"] == "running"  # idempotent
+    resumed = other.post(f"/api/runs/{rid}/resume", headers=hdr)  # as pause: no sequence, nothing to resume
+    assert resumed.status_code == 409 and resumed.json()["error"]["field"] == "sequence", resumed.text
     # e-stop and reset through the other replica, then a normal stop with the lease
     assert other.post(f"/api/runs/{rid}/estop").json() == {"id": rid, "status": "e_stopped"}
     assert owner.get(f"/api/runs/{rid}/live").json()["state"] == "safe"
