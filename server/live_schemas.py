@@ -25,13 +25,14 @@ class AlarmPublic(BaseModel):
     limit: str
     channel: str
     level: Literal["warning", "trip", "clamp"]
-    value: float
-    limit_value: float
+    value: float = Field(description="the channel's value when it fired (an emergency stop: the speed then)")
+    limit_value: float | None = Field(description="the level crossed; none for an emergency stop (limit emergency_stop)")
     unit: str
     reaction: str
     cleared_time_s: float | None
     acknowledged_by: str | None
     acknowledged_at: str | None
+    by: str | None = Field(default=None, description="who raised it: an emergency stop's operator; none for a limit or a clamp")
 
 
 class LimitPublic(BaseModel):

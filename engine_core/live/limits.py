@@ -50,7 +50,7 @@ LIMIT_CHANNELS: dict[str, tuple[str, Literal["above", "below", "abs"], str]] = {
 DYNO_LIMITS = frozenset({"dyno_current", "dyno_voltage"})
 #: Limits that mean nothing in the safe state: the coast-down brings the speed down on purpose
 #: (underspeed), and the dyno brakes at its current limit or is off (speed error).  They
-#: neither alarm nor trip there.
+#: neither alarm nor trip there, and an alarm of theirs still active clears as the safe state begins.
 SAFE_STATE_MOOT = frozenset({"underspeed", "speed_error"})
 #: A limit of the ``below`` sense (underspeed) is armed once its channel has reached the warning
 #: level, and disarmed in the safe state: a bench restarting from standstill after a reset, or a
@@ -99,12 +99,13 @@ class Alarm:
     channel: str
     level: AlarmLevel
     value: float
-    limit_value: float
+    limit_value: float | None  # none for an emergency stop: no level was crossed
     unit: str
     reaction: str
     cleared_time_s: float | None = None
     acknowledged_by: str | None = None
     acknowledged_at: str | None = None
+    by: str | None = None  # who raised it (an emergency stop's operator); none for a limit or a clamp
 
 
 @dataclass(frozen=True)
@@ -161,8 +162,9 @@ class LimitMonitor:
         ``engine_speed_control``: the engine holds the speed (T/n) in these rows, so the speed
         error (reference - speed) is watched although the dyno is in torque mode.
         ``ignore``: limits not evaluated in these rows (the safe state's
-        :data:`SAFE_STATE_MOOT`); their delay counters start again afterwards, and an
-        underspeed limit arms again only at speed (see :data:`SAFE_STATE_MOOT`).
+        :data:`SAFE_STATE_MOOT`); an alarm of theirs still active clears at the first of
+        these rows, their delay counters start again afterwards, and an underspeed limit
+        arms again only at speed (see :data:`SAFE_STATE_MOOT`).
         """
         if not len(rows):
             return [], None
@@ -174,6 +176,9 @@ class LimitMonitor:
             if spec.name in ignore:
                 for level in ("warning", "trip"):
                     self._runs.pop((spec.name, level), None)
+                    moot = self._active.pop((spec.name, level), None)
+                    if moot is not None:
+                        moot.cleared_time_s = float(t[0])  # the limit stops applying with these rows
                 self._armed.discard(spec.name)
                 continue
             values = rows[:, L.CHANNEL_INDEX[spec.channel]]
@@ -233,12 +238,35 @@ class LimitMonitor:
         return new, firing
 
     def add_clamp(self, time_s: float, kind: str, value: float, limit_value: float, unit: str) -> Alarm:
-        """A dyno clamp episode (current or voltage) in the alarm list; :meth:`track_clamps` clears it."""
-        channel = "dyno_current_a" if kind == "current_clamp" else "dyno_voltage_v"
+        """A dyno clamp episode in the alarm list; :meth:`track_clamps` clears it.
+
+        ``value`` is the clamped quantity: the current of a current clamp, the voltage the dyno's
+        controller demanded (``dyno_voltage_demand_v``, beyond the bus voltage) of a voltage clamp.
+        """
+        channel = "dyno_current_a" if kind == "current_clamp" else "dyno_voltage_demand_v"
         alarm = Alarm(len(self.alarms) + 1, time_s, kind, channel, "clamp", value, limit_value, unit, "warn")
         self.alarms.append(alarm)
         self._clamp_open[kind] = alarm
         return alarm
+
+    def add_emergency_stop(self, time_s: float, speed_rpm: float, by: str) -> Alarm:
+        """An emergency stop in the alarm list: a trip-level row with who pressed it and the speed then.
+
+        It has no limit value, is acknowledged like any alarm, and clears at the reset
+        (:meth:`release_emergency_stops`).
+        """
+        alarm = Alarm(
+            len(self.alarms) + 1, time_s, "emergency_stop", "speed_measured_rpm", "trip", speed_rpm, None, "rpm", "e_stop", by=by
+        )
+        self.alarms.append(alarm)
+        return alarm
+
+    def release_emergency_stops(self, time_s: float) -> list[Alarm]:
+        """Clear the emergency stops still active at ``time_s`` (the reset); returns them."""
+        released = [a for a in self.alarms if a.limit == "emergency_stop" and a.cleared_time_s is None]
+        for a in released:
+            a.cleared_time_s = time_s
+        return released
 
     def track_clamps(self, rows: np.ndarray) -> list[Alarm]:
         """Give each open clamp episode its clear time once the clamp has ended; returns those cleared now.

@@ -16,6 +16,7 @@ from typing import Any, Literal
 import numpy as np
 
 from engine_core.config import SequenceConfig, SequenceStep
+from engine_core.errors import ConfigError
 from engine_core.live.limits import run_lengths
 from engine_core.live.session import LiveSession
 from engine_core.plant import layout as L
@@ -146,7 +147,11 @@ class SequenceRunner:
         for name in ("setpoint_rpm", "load_torque_nm", "throttle_deg", "engine_torque_nm"):
             if getattr(step, name) is not None:
                 args[name] = getattr(step, name)
-        s.command(by="sequence", confirm=True, **args)  # the sequence document, started deliberately, is the confirmation
+        try:
+            s.command(by="sequence", confirm=True, **args)  # the sequence document, started deliberately, is the confirmation
+        except ConfigError as exc:  # a step outside the allowed ranges here: the bench keeps the demand it has
+            self.abort(f"step {self.index + 1}{' ' + step.label if step.label else ''} refused: {exc}")
+            return False
         s.events.append(
             {"time_s": s.time_s, "kind": "sequence", "message": f"step {self.index + 1}/{len(self.steps)} {step.label}".strip()}
         )

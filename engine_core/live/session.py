@@ -31,7 +31,7 @@ import numpy as np
 
 from engine_core.config import ENGINE_MODES, MODE_PAIRS, LiveConfig, RampRatesConfig, StagedLimitConfig, mode_pair_error
 from engine_core.errors import ConfigError
-from engine_core.live.envelope import engine_torque_envelope_nm
+from engine_core.live.envelope import engine_torque_envelope_nm, throttle_ceiling_deg
 from engine_core.live.limits import DYNO_LIMITS, SAFE_STATE_MOOT, Alarm, LimitMonitor, LimitSpec
 from engine_core.live.state import (
     OPERATING,
@@ -58,6 +58,10 @@ EndStatus = Literal["running", "succeeded", "stopped", "e_stopped", "tripped", "
 StopKind = Literal["operator", "emergency", "cancel", "unattended", "shutdown"]
 #: Kept for callers that name the old type.
 LiveStatus = EndStatus
+
+#: Share of the dyno's current (the lower of its clamp and its ``dyno_current`` trip) that a throttle
+#: held in n/α may load it with in steady state; the rest is the speed loop's ripple and overshoot.
+THROTTLE_CURRENT_SHARE = 0.98
 
 _STOP_STATUS: dict[str, EndStatus] = {
     "operator": "stopped",
@@ -296,8 +300,7 @@ class LiveSession:
 
         The load torque is bounded by the dyno's envelope at the present speed: the
         current limit, and the bus voltage that must also drive the back-emf.  The
-        throttle by the plate's travel from closed to wide open (the kernel clamps its
-        command there: 90 deg less the closed angle), the speed setpoint by the
+        throttle as :meth:`throttle_range` says, the speed setpoint by the
         overspeed trip, the engine torque set-point (with engine control) by the
         engine's steady-state envelope there and by the dyno's load envelope (in n/T the dyno
         holds the speed, so it must absorb the engine's torque).
@@ -314,7 +317,7 @@ class LiveSession:
         )
         trip = self.monitor.limits["overspeed"].trip if "overspeed" in self.monitor.limits else 8000.0
         out = {
-            "throttle_deg": (0.0, float(self.bench.tables.constants[L.C_THR_MAX_DEG])),
+            "throttle_deg": self.throttle_range(self.demand.dyno_mode, w * RAD_S_TO_RPM),
             "setpoint_rpm": (0.0, float(min(8000.0, trip))),
             "load_torque_nm": (-float(min(torque_i, motor)), float(min(torque_i, brake))),
         }
@@ -326,6 +329,29 @@ class LiveSession:
             load_lo, load_hi = out["load_torque_nm"]
             out["engine_torque_nm"] = (max(lo, load_lo), max(max(lo, load_lo), min(hi, load_hi)))
         return out
+
+    def throttle_range(self, dyno_mode: str, speed_rpm: float) -> tuple[float, float]:
+        """The throttle's allowed range [deg] with the dyno in ``dyno_mode`` at ``speed_rpm``.
+
+        The plate's travel from closed to wide open (the kernel clamps its command there:
+        90 deg less the closed angle).  With the dyno holding the speed (n/α) also no more
+        than it absorbs there in steady state with its current at
+        :data:`THROTTLE_CURRENT_SHARE` of the lower of its clamp and the ``dyno_current``
+        trip (see :func:`~engine_core.live.envelope.throttle_ceiling_deg`): 8 deg at 1000 rpm
+        was accepted, held the dyno at its 450 A clamp and tripped it.
+        """
+        max_deg = float(self.bench.tables.constants[L.C_THR_MAX_DEG])
+        if dyno_mode != "speed":
+            return 0.0, max_deg
+        d = self.bench.params.dyno
+        current_a = d.current_limit_a
+        spec = self.monitor.limits.get("dyno_current")
+        if spec is not None and spec.reaction != "warn":
+            current_a = min(current_a, spec.trip)
+        # braking, |V| = |Ke w - R |i|| <= Vbus also bounds the current (far above the clamp at these speeds)
+        brake_a = (d.bus_voltage_v + d.back_emf_constant_v_per_rad_s * abs(speed_rpm) / RAD_S_TO_RPM) / d.armature_resistance_ohm
+        absorb_nm = d.torque_constant_nm_per_a * min(THROTTLE_CURRENT_SHARE * current_a, brake_a)
+        return 0.0, throttle_ceiling_deg(self.bench.params, speed_rpm, absorb_nm, max_deg)
 
     def command(
         self,
@@ -368,6 +394,13 @@ class LiveSession:
         if engine_torque_nm is not None and new_engine != "torque":
             raise ConfigError("engine_torque_nm", "is the set-point of engine torque control (n/T); switch engine_mode to torque")
         ranges = self.allowed_ranges()
+        # the throttle is held at the speed this command leaves the dyno at (the passage there is a transient)
+        speed_rpm = float(self.bench.state[L.S_SPEED_RAD_S]) * RAD_S_TO_RPM
+        sp_lo, sp_hi = ranges["setpoint_rpm"]
+        if setpoint_rpm is not None and new_dyno == "speed" and sp_lo <= setpoint_rpm <= sp_hi:
+            speed_rpm = float(setpoint_rpm)
+        if throttle_deg is not None:
+            ranges["throttle_deg"] = self.throttle_range(new_dyno, speed_rpm)
         for name, value in (
             ("throttle_deg", throttle_deg),
             ("setpoint_rpm", setpoint_rpm),
@@ -378,11 +411,11 @@ class LiveSession:
                 continue
             lo, hi = ranges[name]
             if not (np.isfinite(value) and lo <= value <= hi):
-                where = (
-                    f" at {self.bench.state[L.S_SPEED_RAD_S] * RAD_S_TO_RPM:.0f} rpm"
-                    if name in ("load_torque_nm", "engine_torque_nm")
-                    else ""
-                )
+                where = ""
+                if name in ("load_torque_nm", "engine_torque_nm"):
+                    where = f" at {self.bench.state[L.S_SPEED_RAD_S] * RAD_S_TO_RPM:.0f} rpm"
+                elif name == "throttle_deg" and new_dyno == "speed":
+                    where = f" at {speed_rpm:.0f} rpm (the torque the dyno holding that speed can absorb)"
                 raise ConfigError(name, f"{value!r} is outside the allowed range {lo:.1f} to {hi:.1f}{where}")
         unload = self.unload_condition(dyno_mode, load_torque_nm)
         if unload is not None and not confirm:
@@ -569,6 +602,7 @@ class LiveSession:
 
     def _apply_reset(self, by: str, at: str) -> None:
         self.monitor.acknowledge(by, at)
+        self.monitor.release_emergency_stops(self.time_s)
         # bumpless: the dyno holds the speed the shaft has now (during the coast-down that is above
         # the safe speed, which the dyno would otherwise brake to at its current limit)
         speed_rad_s = max(0.0, float(self.bench.state[L.S_SPEED_RAD_S]))
@@ -773,22 +807,23 @@ class LiveSession:
                 if ev["kind"] in ("current_clamp", "voltage_clamp"):
                     # an earlier episode of this clamp ended before this one began: clear it first
                     self._clamps_cleared(rows[rows[:, L.O_TIME] < float(ev["time_s"])])  # type: ignore[arg-type]
-                    # the clamp acts on the next sample's current/voltage
-                    k = min(len(rows) - 1, int(np.searchsorted(rows[:, L.O_TIME], float(ev["time_s"]))) + 1)  # type: ignore[arg-type]
+                    k = int(np.searchsorted(rows[:, L.O_TIME], float(ev["time_s"])))  # type: ignore[arg-type]
                     d = self.bench.params.dyno
                     if ev["kind"] == "current_clamp":
+                        # the clamp acts on the current the period ends with: the next sample's
                         self.monitor.add_clamp(
                             float(ev["time_s"]),  # type: ignore[arg-type]
                             "current_clamp",
-                            float(rows[k, L.O_CURRENT]),
+                            float(rows[min(len(rows) - 1, k + 1), L.O_CURRENT]),
                             d.current_limit_a,
                             "A",
                         )
                     else:
+                        # what was clamped: the voltage the dyno's controller demanded in that period
                         self.monitor.add_clamp(
                             float(ev["time_s"]),  # type: ignore[arg-type]
                             "voltage_clamp",
-                            float(rows[k, L.O_VOLTAGE]),
+                            float(rows[k, L.O_V_DEMAND]),
                             d.bus_voltage_v,
                             "V",
                         )
@@ -828,6 +863,10 @@ class LiveSession:
         self.events.append(
             {"time_s": self.time_s, "kind": "trip" if cause == "tripped" else "emergency_stop", "by": by, "message": detail}
         )
+        if cause == "e_stopped" and not by.startswith("limit:"):  # a limit's e-stop is that limit's trip row
+            rows = self.rows()
+            speed = float(rows[-1, L.O_SPEED_MEAS]) if rows.size else self.bench.operating_point.speed_rpm
+            self.monitor.add_emergency_stop(self.time_s, speed, by)
 
     def _install_tables(self) -> None:
         """Kernel constants for the present state.

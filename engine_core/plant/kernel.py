@@ -109,6 +109,7 @@ from engine_core.plant.layout import (
     O_TIME,
     O_TORQUE,
     O_V_CTRL,
+    O_V_DEMAND,
     O_VOLTAGE,
     O_W_CYL,
     O_W_TH,
@@ -340,6 +341,7 @@ def run_kernel(
         out[O_CURRENT, col] = cur
         out[O_VOLTAGE, col] = v
         out[O_V_CTRL, col] = v - c[C_KE] * w_m if m != MODE_OFF else 0.0
+        out[O_V_DEMAND, col] = v_req
         out[O_P_IM, col] = p_im * 1e-3
         out[O_P_IC, col] = p_ic * 1e-3
         out[O_P_EM, col] = p_em * 1e-3

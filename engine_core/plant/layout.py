@@ -121,6 +121,7 @@ CHANNELS: tuple[tuple[str, str], ...] = (
     ("dyno_current_a", "A"),
     ("dyno_voltage_v", "V"),
     ("dyno_control_voltage_v", "V"),
+    ("dyno_voltage_demand_v", "V"),  # what the dyno's controller asks for, before the bus and current clamps
     ("manifold_pressure_kpa", "kPa"),
     ("boost_pressure_kpa", "kPa"),
     ("exhaust_pressure_kpa", "kPa"),
@@ -150,6 +151,7 @@ CHANNEL_UNITS = dict(CHANNELS)
     O_CURRENT,
     O_VOLTAGE,
     O_V_CTRL,
+    O_V_DEMAND,
     O_P_IM,
     O_P_IC,
     O_P_EM,

@@ -1,5 +1,7 @@
 """Operation you can trust (issue 10): clamp episodes clear, the unload interlock, no
-nuisance underspeed trip in the coast-down, a reset waits for the tail, skipped steps are listed."""
+nuisance underspeed trip in the coast-down, a reset waits for the tail, skipped steps are listed,
+the throttle of n/α within what the dyno absorbs, an e-stop in the alarm list, no alarm left
+active that cannot apply in the safe state."""
 
 from __future__ import annotations
 
@@ -7,22 +9,24 @@ import numpy as np
 import pytest
 
 from engine_core.config import LiveConfig, SequenceStep
-from engine_core.live import CoastDownPendingError, InterlockError, LiveSession, UnloadInterlock
+from engine_core.errors import ConfigError
+from engine_core.live import CoastDownPendingError, InterlockError, LiveSession, UnloadInterlock, replay
 from engine_core.live.sequence import SequenceRunner
 from engine_core.live.summaries import LiveSummary
 from engine_core.plant import layout as L
+from engine_core.units import RPM_PER_RAD_S
 
 DT = 1e-3
 
 
 def clamp_session(chunks: list[int]) -> LiveSession:
-    """25 deg at 2000 rpm in speed control: the dyno clamps at its current and voltage limits, then 5 deg again."""
+    """A speed step 2000 -> 3000 rpm: the dyno clamps at its current and voltage limits while it accelerates, then 6 deg."""
     s = LiveSession.start(LiveConfig(max_duration_s=60.0, test_limits=[]))  # no dyno trip: the clamp episodes only
     s.advance(200)
-    s.command(throttle_deg=25.0)
+    s.command(setpoint_rpm=3000.0)
     for n in chunks:
         s.advance(n)
-    s.command(throttle_deg=5.0)
+    s.command(throttle_deg=6.0)
     for n in chunks:
         s.advance(n)
     return s
@@ -44,10 +48,29 @@ def test_a_clamp_episode_gets_its_clear_time_when_the_clamp_ends(chunks: list[in
     assert sorted(e["limit"] for e in cleared) == ["current_clamp", "voltage_clamp"]
 
 
+def test_a_voltage_clamp_records_the_voltage_the_controller_demanded() -> None:
+    s = clamp_session([3000])
+    rows = s.rows()
+    (clamp,) = [a for a in s.alarms if a.limit == "voltage_clamp"]
+    k = int(np.flatnonzero(rows[:, L.O_FLAGS].astype(np.int64) & L.FLAG_VOLTAGE_CLAMP)[0])
+    # oracle: the kernel's speed PI (paper Eq. 5-6), V = Ke w_meas + P e + I (integral + e dt), with the integral
+    # recovered from the sample before the step, where nothing clamped and the demand was the terminal voltage
+    p = s.bench.params
+    ke, kp, ki = p.dyno.back_emf_constant_v_per_rad_s, p.controller.proportional_v_per_rad_s, p.controller.integral_v_per_rad
+    w0, e0 = rows[k - 1, L.O_SPEED_MEAS] / RPM_PER_RAD_S, rows[k - 1, L.O_SPEED_ERR] / RPM_PER_RAD_S
+    integral = (rows[k - 1, L.O_VOLTAGE] - ke * w0 - kp * e0) / ki
+    w, e = rows[k, L.O_SPEED_MEAS] / RPM_PER_RAD_S, rows[k, L.O_SPEED_ERR] / RPM_PER_RAD_S
+    demand_v = ke * w + kp * e + ki * (integral + e * DT)
+    assert (clamp.channel, clamp.unit, clamp.limit_value, clamp.time_s) == ("dyno_voltage_demand_v", "V", 96.0, rows[k, L.O_TIME])
+    assert clamp.value == pytest.approx(demand_v, rel=1e-9) and clamp.value > 120.0  # not the 96 V the bus allowed
+    assert rows[k, L.O_VOLTAGE] <= 96.0
+
+
 def test_a_clamp_still_on_at_the_end_of_the_record_stays_active() -> None:
     s = LiveSession.start(LiveConfig(max_duration_s=60.0, test_limits=[]))
     s.advance(200)
-    s.command(throttle_deg=25.0)
+    s.command(throttle_deg=9.0)  # within what the dyno absorbs at 2000 rpm ...
+    s.command(setpoint_rpm=1000.0)  # ... but not at 1000 rpm (112 Nm less 9 Nm of friction: above 94.5 Nm)
     s.advance(3000)  # still clamped at the current limit
     assert int(s.rows()[-1, L.O_FLAGS]) & L.FLAG_CURRENT_CLAMP
     (current,) = [a for a in s.alarms if a.limit == "current_clamp"]
@@ -165,3 +188,87 @@ def test_skipped_steps_are_listed_with_index_label_time_and_who() -> None:
         skipped_steps=runner.skipped,
     ).model_dump()
     assert summary["skipped_steps"] == [{"step": 2, "label": "mid", "time_s": pytest.approx(1.5), "by": "alice"}]
+
+
+def at_1000_rpm(throttle_deg: float) -> LiveSession:
+    """A session held at 1000 rpm in dyno speed control (n/α) with the default test limits (dyno_current 400/449 A, 1 s)."""
+    return LiveSession.start(
+        LiveConfig(
+            max_duration_s=60.0, initial={"speed_rpm": 1000.0, "throttle_deg": throttle_deg}, dyno={"setpoint_rpm": 1000.0}
+        )
+    )
+
+
+def test_the_throttle_offered_at_1000_rpm_held_does_not_trip_the_dyno_current() -> None:
+    premise = at_1000_rpm(8.0)  # what the issue saw: 8 deg at 1000 rpm is more than the dyno absorbs
+    premise.advance(3000)
+    assert premise.state == "safe" and "dyno_current trip" in premise.safe_detail
+    s = at_1000_rpm(3.0)
+    s.advance(200)
+    lo, hi = s.allowed_ranges()["throttle_deg"]
+    assert lo == 0.0 and 5.0 < hi < 8.0, hi
+    s.command(throttle_deg=hi)
+    s.advance(10_000)  # held 10 s: ten times the trip's delay
+    assert s.state == "running", s.safe_detail
+    assert [a.limit for a in s.alarms if a.level in ("trip", "clamp")] == []
+    held = s.rows()[-5000:]
+    assert np.abs(held[:, L.O_CURRENT]).max() < 449.0  # oracle: the dyno_current trip level, never reached
+    assert held[-1, L.O_THR_CMD] == hi and held[-1, L.O_SPEED] == pytest.approx(1000.0, abs=5.0)
+    with pytest.raises(ConfigError, match=rf"outside the allowed range 0\.0 to {hi:.1f} at 1000 rpm") as info:
+        s.command(throttle_deg=hi + 0.2)
+    assert info.value.field == "throttle_deg"
+    assert s.demand.throttle_deg == hi  # refused: nothing changed
+    # a command that also moves the setpoint is bounded at the new speed, where the throttle is then held
+    s.command(throttle_deg=12.0, setpoint_rpm=2000.0)
+    with pytest.raises(ConfigError, match="at 1000 rpm"):
+        s.command(throttle_deg=8.0, setpoint_rpm=1000.0)
+    # in T/α and off/α the dyno does not hold the speed: the plate's travel is the range
+    s.command(dyno_mode="torque", load_torque_nm=60.0)
+    assert s.allowed_ranges()["throttle_deg"] == (0.0, 74.0)
+
+
+def test_a_sequence_step_outside_the_allowed_range_aborts_the_sequence_and_keeps_the_demand() -> None:
+    steps = [
+        SequenceStep(label="idle", setpoint_rpm=2000.0, throttle_deg=5.0, dwell_s=0.5),
+        SequenceStep(label="lugging", setpoint_rpm=1000.0, throttle_deg=20.0, dwell_s=5.0),
+    ]
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0, sequence=steps))
+    runner = SequenceRunner(s, steps)
+    runner.advance(2000)
+    assert runner.state == "aborted" and runner.reason.startswith("step 2 lugging refused: throttle_deg: 20.0 is outside")
+    assert s.state == "running" and (s.demand.setpoint_rpm, s.demand.throttle_deg) == (2000.0, 5.0)
+
+
+def test_an_emergency_stop_is_an_alarm_row_acknowledged_and_cleared_like_a_trip() -> None:
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0, safe_state={"tail_s": 1.0}))
+    s.advance(500)
+    s.emergency_stop(by="bob")
+    (row,) = [a for a in s.alarms if a.limit == "emergency_stop"]
+    assert (row.level, row.reaction, row.by, row.channel, row.unit) == ("trip", "e_stop", "bob", "speed_measured_rpm", "rpm")
+    assert row.time_s == pytest.approx(0.5, abs=DT / 2) and row.limit_value is None
+    assert row.value == pytest.approx(s.rows()[-1, L.O_SPEED_MEAS])  # the speed it was pressed at
+    assert row.cleared_time_s is None and row.acknowledged_by is None
+    s.advance(1000)
+    assert [a.limit for a in s.acknowledge(by="carol", at="t")] == ["emergency_stop"]
+    assert (row.acknowledged_by, row.acknowledged_at) == ("carol", "t")
+    s.reset(by="carol", acknowledge=True)
+    assert row.cleared_time_s == pytest.approx(s.transitions[-1].time_s)  # released by the reset
+    again = replay(s.config, s.log, until_step=s.step)
+    assert [(a.limit, a.by, a.time_s, a.cleared_time_s) for a in again.alarms] == [
+        (a.limit, a.by, a.time_s, a.cleared_time_s) for a in s.alarms
+    ]
+
+
+def test_an_underspeed_alarm_that_cannot_apply_in_the_safe_state_clears_when_it_begins() -> None:
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0, safe_state={"tail_s": 2.0}))  # underspeed 600/400 rpm, 0.5 s
+    s.advance(500)
+    s.command(setpoint_rpm=500.0, throttle_deg=0.0)  # below the warning level, above the trip
+    s.advance(3000)
+    (warning,) = [a for a in s.alarms if a.limit == "underspeed"]
+    assert warning.level == "warning" and warning.cleared_time_s is None
+    s.emergency_stop()
+    safe_from = s.time_s
+    s.advance(3000)
+    assert s.tail_done
+    assert warning.cleared_time_s == pytest.approx(safe_from, abs=1e-9)  # oracle: the first sample of the safe state
+    assert [a.limit for a in s.alarms if a.cleared_time_s is None] == ["emergency_stop"]

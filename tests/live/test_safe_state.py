@@ -59,7 +59,7 @@ def test_a_dyno_trip_leaves_the_dyno_off() -> None:
     )
     s = LiveSession.start(cfg)
     s.advance(200)
-    s.command(throttle_deg=25.0)  # the dyno must brake ~150 Nm more at 2000 rpm: current well above 150 A
+    s.command(setpoint_rpm=1000.0)  # 5 deg at 1000 rpm: the dyno absorbs ~85 Nm, about 400 A, far above 150 A
     s.advance(3000)
     assert s.state == "safe" and s.safe_dyno_off
     rows = s.rows()

@@ -129,11 +129,17 @@ def test_load_range_is_the_dyno_envelope_at_the_present_speed(client: TestClient
     lo, hi = state["ranges"]["load_torque_nm"]["min"], state["ranges"]["load_torque_nm"]["max"]
     assert hi == pytest.approx(94.5)  # Kt x current limit = 0.21 x 450 (the voltage allows more braking)
     assert -94.5 <= lo < 0.0
-    # the throttle's range is the plate's travel the kernel applies: 90 deg less its 16 deg closed angle
-    assert state["ranges"]["throttle_deg"] == {"min": 0.0, "max": 74.0}
-    assert_422(
-        client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 80.0}, headers=hdr), "throttle_deg", "allowed range"
-    )
+    # in n/α the throttle's range is what the dyno holding 2500 rpm absorbs, short of the plate's 74 deg of travel
+    thr = state["ranges"]["throttle_deg"]
+    assert thr["min"] == 0.0 and 10.0 < thr["max"] < 74.0, thr
+    for above in (thr["max"] + 0.5, 80.0):
+        assert_422(
+            client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": above}, headers=hdr),
+            "throttle_deg",
+            "outside the allowed range 0.0 to ",
+            " rpm (the torque the dyno holding that speed can absorb)",
+        )
+    assert client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": thr["max"] - 0.05}, headers=hdr).status_code == 200
     assert client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 6.0}, headers=hdr).status_code == 200
     assert_422(
         client.post(f"/api/runs/{rid}/commands", json={"dyno_mode": "torque", "load_torque_nm": 120}, headers=hdr),
@@ -162,6 +168,10 @@ def test_estop_safe_state_alarms_acknowledge_and_reset(client: TestClient) -> No
     assert client.post(f"/api/runs/{rid}/estop").json() == {"id": rid, "status": "e_stopped"}  # any client, no lease
     st = client.get(f"/api/runs/{rid}/live").json()
     assert st["state"] == "safe" and st["safe_cause"] == "e_stopped"
+    # the e-stop is an alarm row: who and when, acknowledged (here by the reset) and released like a trip
+    (estop,) = [a for a in st["alarms"] if a["limit"] == "emergency_stop"]
+    assert (estop["level"], estop["by"], estop["limit_value"], estop["acknowledged_by"]) == ("trip", "local", None, None)
+    assert estop["time_s"] == pytest.approx(st["transitions"][1]["time_s"])
     assert [t["to_state"] for t in st["transitions"]] == ["running", "e_stopped", "safe"]
     assert st["transitions"][1]["by"] == "local"  # the person (auth off: local), not the console
     wait_for(lambda: client.get(f"/api/runs/{rid}/live").json()["tail_done"], timeout_s=10, what="the coast-down tail")
@@ -169,6 +179,8 @@ def test_estop_safe_state_alarms_acknowledge_and_reset(client: TestClient) -> No
     assert refused.status_code == 409 and refused.json()["error"]["field"] == "state", refused.text
     back = client.post(f"/api/runs/{rid}/reset", json={"acknowledge": True}, headers=hdr).json()
     assert back["state"] == "running" and back["demand"]["dyno_mode"] == "speed"
+    (estop,) = [a for a in back["alarms"] if a["limit"] == "emergency_stop"]
+    assert estop["acknowledged_by"] == "local" and estop["cleared_time_s"] == pytest.approx(back["transitions"][-1]["time_s"])
     assert (
         client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 5, "setpoint_rpm": 2000}, headers=hdr).status_code == 200
     )
@@ -178,6 +190,7 @@ def test_estop_safe_state_alarms_acknowledge_and_reset(client: TestClient) -> No
     s = run["summary"]
     assert [t["to_state"] for t in s["transitions"]] == ["running", "e_stopped", "safe", "running", "ended"]
     assert [a["action"] for a in s["action_log"]] == ["estop", "reset", "command"]
+    assert [(a["limit"], a["by"]) for a in s["alarms"] if a["level"] == "trip"] == [("emergency_stop", "local")]
     # the recorded coast-down: dyno off, fuel cut, 2 s long
     sig = client.get(f"/api/runs/{rid}/signals", params={"channels": "dyno_mode,flags", "max_points": 1_000_000}).json()
     off = [k for k, m in enumerate(sig["channels"]["dyno_mode"]) if m == 0]
@@ -191,7 +204,7 @@ def test_a_trip_is_stored_as_a_trip_with_its_limit(client: TestClient) -> None:
         safe_state={"tail_s": 1.0},
         test_limits=[{"name": "engine_torque", "warning": 60, "trip": 80, "delay_s": 0.05}],
     )
-    client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 20}, headers=hdr)
+    client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 12}, headers=hdr)  # ~103 Nm at 2000 rpm
     wait_for(lambda: client.get(f"/api/runs/{rid}/live").json()["state"] == "safe", timeout_s=10, what="the trip")
     st = client.get(f"/api/runs/{rid}/live").json()
     trips = [a for a in st["alarms"] if a["level"] == "trip"]

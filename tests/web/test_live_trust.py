@@ -54,6 +54,8 @@ def test_unload_confirmation_reset_after_the_tail_and_a_cleared_clamp(page_and_e
     page.select_option("#mode-select", "off")
     page.click("#interlock-confirm")
     wait_live(server, rid, lambda s: s["demand"].get("dyno_mode") == "off")
+    # with the dyno off its load envelope no longer bounds the throttle: the page's range follows the server's
+    page.wait_for_function("Number(document.getElementById('throttle-slider').max) > 40", timeout=TIMEOUT_MS)
     page.fill("#throttle-input", "40")
     page.press("#throttle-input", "Enter")
     st = wait_live(server, rid, lambda s: s["state"] == "safe", timeout_s=30)

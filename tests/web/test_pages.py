@@ -114,6 +114,8 @@ def test_trip_alarm_list_coast_down_acknowledge_and_reset(page_and_errors, wide_
         rid = page.evaluate("window.stats.runId")
         page.select_option("#mode-select", "off")
         page.click("#interlock-confirm")  # the dyno absorbs ~30 Nm: unloading it needs the operator's confirmation
+        # with the dyno off its load envelope no longer bounds the throttle: the page's range follows the server's
+        page.wait_for_function("Number(document.getElementById('throttle-slider').max) > 30", timeout=TIMEOUT_MS)
         page.fill("#throttle-input", "30")
         page.press("#throttle-input", "Enter")
         page.wait_for_function("window.stats.state === 'safe'", timeout=TIMEOUT_MS)

@@ -959,7 +959,7 @@ function renderLive(root) {
             el("td", { text: x.channel }),
             el("td", { text: x.level }),
             el("td", { text: `${fmt(x.value, 1)} ${x.unit}` }),
-            el("td", { text: `${x.limit_value} ${x.unit}` }),
+            el("td", { text: x.limit_value === null ? `— (by ${x.by})` : `${x.limit_value} ${x.unit}` }),
             el("td", { text: x.reaction }),
             el("td", { text: x.cleared_time_s === null ? "active" : fmt(x.cleared_time_s, 3) }),
             el("td", { text: x.acknowledged_by ? `${x.acknowledged_by} ${x.acknowledged_at}` : "—" }),

@@ -42,6 +42,7 @@ const NICE = {
   dyno_current_a: "dyno current",
   dyno_voltage_v: "dyno voltage",
   dyno_control_voltage_v: "dyno control voltage",
+  dyno_voltage_demand_v: "dyno voltage demand",
   manifold_pressure_kpa: "manifold pressure",
   boost_pressure_kpa: "boost pressure",
   exhaust_pressure_kpa: "exhaust pressure",

@@ -364,7 +364,7 @@ export async function renderRun(root, id) {
                       a.channel,
                       a.level,
                       `${fmt(a.value, 1)} ${a.unit}`,
-                      `${a.limit_value} ${a.unit}`,
+                      a.limit_value === null ? `— (by ${a.by})` : `${a.limit_value} ${a.unit}`,
                       a.reaction,
                       a.cleared_time_s === null ? "—" : fmt(a.cleared_time_s, 3),
                       a.acknowledged_by ? `${a.acknowledged_by} ${a.acknowledged_at}` : "—",
