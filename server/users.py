@@ -26,7 +26,6 @@ import re
 import secrets
 import threading
 import time
-from collections import defaultdict, deque
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -38,11 +37,10 @@ from server import audit
 from server.db import Database, utcnow
 from server.errors import Conflict, Forbidden, NotFound, TooManyRequests, Unauthorized, Unprocessable
 from server.principal import ROLE_RANK, ROLES, Principal, Role
+from server.throttle import Throttle
 
 USERNAME_RE = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
 MIN_PASSWORD_CHARS = 10
-#: Sliding window of the failed-login counts [s].
-THROTTLE_WINDOW_S = 300.0
 #: A principal looked up from a session or token is reused for this long [s] (revocations and role
 #: changes through this server clear the cache at once; this bounds changes made by the CLI).
 PRINCIPAL_CACHE_S = 5.0
@@ -136,33 +134,6 @@ def check_password(password: str, field: str = "password") -> str:
     return password
 
 
-class Throttle:
-    """Sliding-window count of failures per key; ``retry_after_s`` while a key is over the limit."""
-
-    def __init__(self, limit: int, window_s: float = THROTTLE_WINDOW_S) -> None:
-        self.limit, self.window_s = limit, window_s
-        self._fails: dict[str, deque[float]] = defaultdict(deque)
-        self._lock = threading.Lock()
-
-    def retry_after_s(self, key: str) -> int:
-        now = time.monotonic()
-        with self._lock:
-            q = self._fails.get(key)
-            while q and q[0] < now - self.window_s:
-                q.popleft()
-            if q is None or len(q) < self.limit:
-                return 0
-            return max(1, int(q[0] + self.window_s - now) + 1)
-
-    def fail(self, key: str) -> None:
-        with self._lock:
-            self._fails[key].append(time.monotonic())
-
-    def clear(self, key: str) -> None:
-        with self._lock:
-            self._fails.pop(key, None)
-
-
 class Identity:
     """Users, sessions and tokens on the app's database."""
 
@@ -247,7 +218,7 @@ class Identity:
     def change_password(self, username: str, current: str, new: str, client: str, keep_session: str | None) -> None:
         """A user's own change: ``current`` must be right (throttled as a login); ends their other sessions."""
         pair = f"{username}\x00{client}"
-        wait = self.user_throttle.retry_after_s(pair)
+        wait = self.user_throttle.take(pair)
         if wait:
             raise TooManyRequests(
                 f"too many wrong passwords; try again in {wait} s", field="current_password", retry_after_s=wait
@@ -255,12 +226,13 @@ class Identity:
         with self.db.read() as s:
             user = s.get(UserRow, username)
         if user is None:
+            self.user_throttle.give_back(pair)
             raise NotFound(f"no user {username!r}", field="username")
         try:
             self.hasher.verify(user.password_hash, current)
         except (VerificationError, InvalidHashError):
-            self.user_throttle.fail(pair)
             raise Forbidden("current_password: wrong password", field="current_password") from None
+        self.user_throttle.give_back(pair)
         self._set_password(username, new, keep_session)
 
     def reset_password(self, username: str, new: str) -> tuple[int, int]:
@@ -312,14 +284,16 @@ class Identity:
     def login(self, username: str, password: str, client: str) -> NewSession:
         """Check the password (throttled) and open a session; raises 401 or 429."""
         pair = f"{username}\x00{client}"
-        for throttle, key, whom in ((self.user_throttle, pair, f"for {username!r}"), (self.address_throttle, client, "")):
-            wait = throttle.retry_after_s(key)
+        # each throttle counts this attempt before the password is checked (see Throttle.take)
+        wait = self.user_throttle.take(pair)
+        whom = f"for {username!r}"
+        if not wait:
+            wait = self.address_throttle.take(client)
             if wait:
-                raise TooManyRequests(
-                    f"too many failed logins {whom or 'from this address'}; try again in {wait} s",
-                    field="username",
-                    retry_after_s=wait,
-                )
+                self.user_throttle.give_back(pair)
+                whom = "from this address"
+        if wait:
+            raise TooManyRequests(f"too many failed logins {whom}; try again in {wait} s", field="username", retry_after_s=wait)
         with self.db.read() as s:
             user = s.get(UserRow, username)
         try:
@@ -328,10 +302,9 @@ class Identity:
         except (VerificationError, InvalidHashError):
             ok = False
         if not ok or user is None:
-            self.user_throttle.fail(pair)
-            self.address_throttle.fail(client)
-            raise Unauthorized("wrong user name or password", field="password")
+            raise Unauthorized("wrong user name or password", field="password")  # counted by both throttles already
         self.user_throttle.clear(pair)
+        self.address_throttle.give_back(client)
         session_id, csrf = secrets.token_urlsafe(32), secrets.token_urlsafe(24)
         expires = utcnow() + timedelta(seconds=self.session_ttl_s)
         rehash = self.hasher.check_needs_rehash(user.password_hash)

@@ -11,11 +11,14 @@ from __future__ import annotations
 import asyncio
 import io
 import sys
+import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pytest
+from argon2 import PasswordHasher
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from sqlmodel import select
@@ -169,6 +172,51 @@ def test_login_throttle_is_per_user_and_address_with_a_higher_address_bound(tmp_
         assert TestClient(fresh).post("/api/auth/login", json={"username": typed, "password": "x" * 8}).status_code == 401
     actors = failed_actors(fresh)
     assert len(actors) == len(typed_names) and all(a.isascii() and a.isprintable() and a[0] == "'" for a in actors), actors
+
+
+N_PARALLEL_LOGINS = 16
+
+
+@pytest.mark.parametrize("throttle", ["per_user", "per_address"])
+def test_parallel_failed_logins_check_exactly_the_throttles_limit_of_passwords(tmp_path: Path, throttle: str) -> None:
+    """Found by the security review: 55 parallel logins had their passwords checked against a limit of 50,
+    since each checked the count before any of them had failed. The throttle now counts an attempt as it
+    checks it; the barrier holds every admitted password check until ``limit`` of them are under way at once."""
+    limit = 6
+    per_user = throttle == "per_user"
+    settings = Settings(
+        data_dir=tmp_path / "d",
+        auth="on",
+        max_workers=1,
+        warm_up=False,
+        login_max_failed_attempts=limit if per_user else 1000,
+        login_max_address_failed_attempts=1000 if per_user else limit,
+    )
+    app = create_app(settings)
+    add_users(app, {"alice": "engineer", "admin": "admin"})
+    barrier = threading.Barrier(limit, timeout=60)
+    checked: list[str] = []
+
+    class CountingHasher(PasswordHasher):
+        def verify(self, hash: str | bytes, password: str | bytes) -> Literal[True]:
+            checked.append(str(password))
+            barrier.wait()  # a check beyond the limit finds no partners and fails the request
+            return super().verify(hash, password)
+
+    app.state.identity.hasher = CountingHasher()
+    with TestClient(app) as c:
+
+        def attempt(i: int) -> int:
+            name = "alice" if per_user else f"user{i}"  # per address: any user name counts
+            return c.post("/api/auth/login", json={"username": name, "password": f"wrong-{i}"}).status_code
+
+        with ThreadPoolExecutor(N_PARALLEL_LOGINS) as pool:
+            codes = sorted(pool.map(attempt, range(N_PARALLEL_LOGINS)))
+        assert codes == [401] * limit + [429] * (N_PARALLEL_LOGINS - limit), codes
+        assert len(checked) == limit
+        with app.state.service.db.read() as db:
+            failed = db.exec(select(AuditRow).where(AuditRow.action == "auth.login_failed")).all()
+        assert len(failed) == limit  # one row per password checked, none for a throttled attempt
 
 
 # --- 4. an upload is refused before its body is read -----------------------------------------------------
