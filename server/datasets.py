@@ -47,6 +47,7 @@ from server import dataset_schemas as D
 from server.db import Database, DatasetRow, utcnow
 from server.errors import NotFound, Unprocessable
 from server.principal import current_principal
+from server.quotas import admit_stored_bytes
 from server.schemas import ChannelInfo
 from server.services import RunService
 from server.settings import Settings
@@ -179,8 +180,15 @@ class DatasetService:
             created_by=current_principal().username,
         )
         audit.created(dataset_id)
+        quota_user = row.created_by if self.settings.auth_enabled else None
+
+        def _insert(s: Any) -> None:
+            if quota_user is not None:  # the quota's sum and this insert in one locked transaction
+                admit_stored_bytes(s, self.settings, quota_user)
+            s.add(row)
+
         try:
-            self.db.write(lambda s: s.add(row))
+            self.db.write(_insert)
         except BaseException:
             (self.directory / data_file).unlink(missing_ok=True)
             raise

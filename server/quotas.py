@@ -9,10 +9,12 @@ authentication off (the implicit local user of a loopback server) there are no q
 
 A check before the request runs is only a fast refusal: parallel requests all pass it before any
 of them has stored its run.  The run quotas are therefore checked again by :func:`admit_run`
-inside the write transaction that inserts the run, after taking a per-user lock that lives in the
-database (so it holds across PostgreSQL replicas, not only threads): a transaction-scoped
-advisory lock on PostgreSQL, the database write lock on SQLite.  The count and the insert are
-then one step: of 8 parallel live-session requests against a quota of 2, exactly 2 are admitted.
+inside the write transaction that inserts the run, and the stored-bytes quota by
+:func:`admit_stored_bytes` inside the one that inserts a dataset, each after taking a per-user
+lock that lives in the database (so it holds across PostgreSQL replicas, not only threads): a
+transaction-scoped advisory lock on PostgreSQL, the database write lock on SQLite.  The count and
+the insert are then one step: of 8 parallel live-session requests against a quota of 2, exactly 2
+are admitted, and of 8 parallel uploads exactly those that find the user still under the quota.
 """
 
 from __future__ import annotations
@@ -82,6 +84,14 @@ def admit_run(session: Session, settings: Settings, username: str, *, live: bool
         _raise_live(settings, username, int(live_now))
 
 
+def _stored_in(session: Session, username: str) -> int:
+    runs = session.exec(select(func.coalesce(func.sum(RunRow.signals_bytes), 0)).where(RunRow.created_by == username)).one()
+    datasets = session.exec(
+        select(func.coalesce(func.sum(DatasetRow.stored_bytes), 0)).where(DatasetRow.created_by == username)
+    ).one()
+    return int(runs) + int(datasets)
+
+
 def stored_bytes(db: Database, username: str) -> int:
     """Bytes of the user's run signal files and dataset files on disk.
 
@@ -89,11 +99,17 @@ def stored_bytes(db: Database, username: str) -> int:
     so deleting and uploading again cannot fill the disk past the quota.
     """
     with db.read() as s:
-        runs = s.exec(select(func.coalesce(func.sum(RunRow.signals_bytes), 0)).where(RunRow.created_by == username)).one()
-        datasets = s.exec(
-            select(func.coalesce(func.sum(DatasetRow.stored_bytes), 0)).where(DatasetRow.created_by == username)
-        ).one()
-    return int(runs) + int(datasets)
+        return _stored_in(s, username)
+
+
+def admit_stored_bytes(session: Session, settings: Settings, username: str) -> None:
+    """In the transaction that inserts ``username``'s new dataset: lock, sum, and raise the 429 if over.
+
+    The sum counts the rows committed before the lock was granted, so parallel uploads are
+    admitted one at a time, each seeing the bytes of those admitted before it.
+    """
+    lock_user_quota(session, username)
+    _raise_stored(settings, username, _stored_in(session, username))
 
 
 def check_active_runs(db: Database, settings: Settings, username: str) -> None:
@@ -128,7 +144,10 @@ def _raise_live(settings: Settings, username: str, live: int) -> None:
 
 def check_stored_bytes(db: Database, settings: Settings, username: str) -> None:
     """429 when ``username``'s stored bytes have reached ``quota_stored_bytes``."""
-    used = stored_bytes(db, username)
+    _raise_stored(settings, username, stored_bytes(db, username))
+
+
+def _raise_stored(settings: Settings, username: str, used: int) -> None:
     if used >= settings.quota_stored_bytes:
         raise TooManyRequests(
             f"{username} stores {used} bytes of runs and datasets, the quota is {settings.quota_stored_bytes} "

@@ -1,7 +1,8 @@
-"""Issue 13: the live-session quota holds under parallel requests, on SQLite and on PostgreSQL.
+"""Issue 13: the live-session and stored-bytes quotas hold under parallel requests, on SQLite and on PostgreSQL.
 
 The check and the insert are one transaction under a per-user lock in the database
-(``server.quotas.admit_run``); before, 8 parallel posts let 4 live sessions through a quota of 2.
+(``server.quotas.admit_run``, ``admit_stored_bytes``); before, 8 parallel posts let 4 live sessions
+through a quota of 2, and 8 parallel uploads were all accepted against a stored-bytes quota.
 """
 
 from __future__ import annotations
@@ -9,11 +10,12 @@ from __future__ import annotations
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
 
-from server import quotas
+from server import datasets, quotas
 from server.app import create_app
 from server.settings import Settings
 from tests.server.auth_helpers import add_users, login, token_caller
@@ -72,6 +74,46 @@ def test_parallel_live_session_posts_never_exceed_the_quota(
                 timeout_s=30,
                 what="the live session to end",
             )
+
+
+def test_parallel_dataset_uploads_never_exceed_the_stored_bytes_quota(
+    tmp_path: Path, database_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    settings = Settings(data_dir=tmp_path / "d", database_url=database_url, auth="on", max_workers=1, warm_up=False)
+    body = b"time_s,x\n" + b"".join(f"{i / 10},{i}\n".encode() for i in range(50))
+    # every upload passes the early (unlocked) check and parses its file before any of them is stored:
+    # the barrier holds each one there until all have, so only the locked check at the insert can refuse
+    barrier = threading.Barrier(N_PARALLEL, timeout=20)
+    parse = datasets.read_table
+
+    def parse_then_wait(*args: Any, **kwargs: Any) -> Any:
+        table = parse(*args, **kwargs)
+        barrier.wait()
+        return table
+
+    app = create_app(settings)
+    add_users(app, {"eng": "engineer", "admin": "admin"})
+    with TestClient(app) as client:
+        caller, _ = token_caller(client, login(client, "eng", "engineer"))
+
+        def upload(_: int = 0) -> tuple[int, str]:
+            r = client.post("/api/datasets", files={"file": ("a.csv", body, "text/csv")}, headers=caller.headers)
+            return r.status_code, r.text
+
+        assert upload()[0] == 201
+        one_bytes = quotas.stored_bytes(app.state.service.db, "eng")  # what one such upload stores
+        assert one_bytes > 0
+        settings.quota_stored_bytes = 3 * one_bytes  # admitted at 1 and 2 uploads' bytes, refused from 3 on
+        monkeypatch.setattr(datasets, "read_table", parse_then_wait)
+        with ThreadPoolExecutor(N_PARALLEL) as pool:
+            results = list(pool.map(upload, range(N_PARALLEL)))
+        codes = sorted(code for code, _ in results)
+        assert codes == [201] * 2 + [429] * (N_PARALLEL - 2), results
+        assert all('"field":"quota_stored_bytes"' in t for code, t in results if code == 429), results
+        assert quotas.stored_bytes(app.state.service.db, "eng") == 3 * one_bytes  # nothing stored for the refused ones
+        assert client.get("/api/datasets", headers=caller.headers).json()["total"] == 3
+        stored = {p.name for p in settings.datasets_dir.iterdir()}
+        assert len(stored) == 3 and all(n.endswith(".npz") for n in stored), stored  # no file left by a refused one
 
 
 def test_quota_refusals_are_audited_like_403s(tmp_path: Path) -> None:
