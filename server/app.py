@@ -297,7 +297,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(JsonBodyGuard, multipart_paths=frozenset({"/api/datasets"}))
     app.add_middleware(WriteGuard, settings=settings, db=db)
     app.add_middleware(QueryGuard)
-    app.add_middleware(OriginGuard, allowed_origins=tuple(settings.allowed_origins))
+    app.add_middleware(OriginGuard, allowed_origins=tuple(settings.allowed_origins), audit_db=db)
     app.add_middleware(HostGuard, allowed_hosts=tuple(settings.allowed_hosts))
     app.add_middleware(SecurityHeaders)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

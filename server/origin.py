@@ -12,17 +12,35 @@ a run's stream over a WebSocket, which CORS does not cover at all.  Browsers sen
   in ``allowed_origins`` passes;
 * any other unsafe request (not GET, HEAD or OPTIONS) or WebSocket handshake gets
   HTTP 403 with the usual error body (WebSockets are closed before they are accepted).
+
+A refusal is audited like the other 403s, as a ``refused.origin`` row (from where, the method,
+path and Origin, and why; the actor is ``-``: the guard answers before any credentials are read,
+and a cross-site request carries no SameSite=Strict session cookie anyway).  Anyone can send a
+foreign ``Origin`` without credentials, so the rows are bounded as failed logins are: at most
+:data:`AUDITED_PER_ADDRESS` per client address and :data:`AUDITED_TOTAL` in all in any
+:data:`~server.throttle.THROTTLE_WINDOW_S`; refusals past either bound are refused all the same,
+without a row (a flood of them would otherwise bury the real entries and fill the disk).
 """
 
 from __future__ import annotations
 
+import logging
 from urllib.parse import urlsplit
 
+from starlette.concurrency import run_in_threadpool
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from server import audit
+from server.db import Database
 from server.errors import error_response
+from server.throttle import Throttle
+
+log = logging.getLogger(__name__)
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+#: Audited cross-origin refusals per client address, and from all addresses, per throttle window.
+AUDITED_PER_ADDRESS = 20
+AUDITED_TOTAL = 200
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
@@ -47,9 +65,12 @@ def _host_netloc(host: str, scheme: str) -> str:
 class OriginGuard:
     """ASGI middleware enforcing the same-origin rule above."""
 
-    def __init__(self, app: ASGIApp, allowed_origins: tuple[str, ...] = ()) -> None:
+    def __init__(self, app: ASGIApp, allowed_origins: tuple[str, ...] = (), audit_db: Database | None = None) -> None:
         self.app = app
         self.allowed = frozenset(n for n in (_netloc(o) for o in allowed_origins) if n)
+        self.audit_db = audit_db
+        self._per_address = Throttle(AUDITED_PER_ADDRESS)
+        self._total = Throttle(AUDITED_TOTAL)
 
     def refused(self, scope: Scope) -> str | None:
         """Why ``scope`` is refused, or ``None`` if it may pass."""
@@ -67,11 +88,46 @@ class OriginGuard:
             "list it in ENGINEBENCH_ALLOWED_ORIGINS to allow it"
         )
 
+    def _admit_record(self, source: str) -> bool:
+        """Whether this refusal from ``source`` gets its audit row (both bounds count it in one step each)."""
+        if self.audit_db is None or self._per_address.take(source):
+            return False
+        if self._total.take(""):
+            self._per_address.give_back(source)
+            return False
+        return True
+
+    def _record(self, scope: Scope, source: str, reason: str) -> None:
+        """Write the refusal's ``refused.origin`` row."""
+        assert self.audit_db is not None
+        try:
+            audit.record_named(
+                self.audit_db,
+                "-",
+                "-",
+                "-",
+                source,
+                "refused.origin",
+                scope["path"][:200],
+                method=scope.get("method", "GET") if scope["type"] == "http" else "WEBSOCKET",
+                path=scope["path"][:200],
+                origin=ascii(_header(scope, b"origin") or "")[:200],  # the caller's text, escaped
+                field="Origin",
+                reason=reason[:300],
+            )
+        except Exception:
+            log.exception("could not record a refused cross-origin request")  # the refusal stands
+
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         reason = self.refused(scope)
         if reason is None:
             await self.app(scope, receive, send)
-        elif scope["type"] == "websocket":
+            return
+        client = scope.get("client")
+        source = str(client[0]) if client else ""
+        if self._admit_record(source):
+            await run_in_threadpool(self._record, scope, source, reason)
+        if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008, "reason": "cross-origin WebSocket refused"})
         else:
             await error_response(403, "forbidden_origin", reason, "Origin")(scope, receive, send)

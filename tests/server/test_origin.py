@@ -8,6 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from server import origin
 from server.app import create_app
 from server.origin import OriginGuard
 from server.settings import Settings
@@ -69,3 +70,42 @@ def test_origin_matching_rules(origin: str, host: str, passes: bool) -> None:
         "headers": [(b"origin", origin.encode()), (b"host", host.encode())],
     }
     assert (guard.refused(scope) is None) is passes
+
+
+def _refusal_rows(client: TestClient) -> list[dict[str, object]]:
+    items: list[dict[str, object]] = client.get("/api/audit", params={"action": "refused.origin", "limit": 500}).json()["items"]
+    return items
+
+
+def test_a_cross_origin_refusal_is_audited(app_client: TestClient) -> None:
+    evil = {"Origin": "http://evil.example\u202e".encode()}  # the caller's bytes (U+202E, bidi override): stored escaped
+    assert app_client.post("/api/runs", content=RUN, headers={**evil, "Content-Type": "application/json"}).status_code == 403
+    with pytest.raises(WebSocketDisconnect), app_client.websocket_connect("/api/runs/abc/stream", headers=evil):
+        pass
+    ws, post = _refusal_rows(app_client)  # newest first
+    assert post["actor"] == "-" and post["source"] == "testclient" and post["target"] == "/api/runs"
+    detail = post["detail"]
+    assert isinstance(detail, dict)
+    assert detail["method"] == "POST" and detail["field"] == "Origin" and detail["origin"] == "'http://evil.example\\xe2\\x80\\xae'"
+    assert "is not this server" in str(detail["reason"])
+    assert ws["target"] == "/api/runs/abc/stream" and ws["detail"]["method"] == "WEBSOCKET"  # type: ignore[index]
+    # a request that passed the guard writes no such row
+    assert app_client.post("/api/runs/abc/cancel", headers={"Origin": "http://testserver"}).status_code == 404
+    assert len(_refusal_rows(app_client)) == 2
+
+
+def test_audited_cross_origin_refusals_are_bounded_per_address_and_in_total(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Anyone can send a foreign Origin without credentials: every refusal is a 403, but only the first
+    few per address (and in all) in a window write a row, so a flood cannot fill the audit table."""
+    monkeypatch.setattr(origin, "AUDITED_PER_ADDRESS", 3)
+    monkeypatch.setattr(origin, "AUDITED_TOTAL", 5)
+    app = create_app(Settings(data_dir=tmp_path / "data"))
+    reader = TestClient(app)
+    for address, refusals in (("192.0.2.1", 6), ("192.0.2.2", 6), ("192.0.2.3", 1)):
+        caller = TestClient(app, client=(address, 40000))
+        for _ in range(refusals):
+            assert caller.post("/api/runs/abc/cancel", headers={"Origin": "http://evil.example"}).status_code == 403
+    rows = _refusal_rows(reader)
+    assert sorted(str(r["source"]) for r in rows) == ["192.0.2.1"] * 3 + ["192.0.2.2"] * 2
