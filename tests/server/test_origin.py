@@ -86,7 +86,8 @@ def test_a_cross_origin_refusal_is_audited(app_client: TestClient) -> None:
     assert post["actor"] == "-" and post["source"] == "testclient" and post["target"] == "/api/runs"
     detail = post["detail"]
     assert isinstance(detail, dict)
-    assert detail["method"] == "POST" and detail["field"] == "Origin" and detail["origin"] == "'http://evil.example\\xe2\\x80\\xae'"
+    assert detail["method"] == "POST" and detail["field"] == "Origin"
+    assert detail["origin"] == "'http://evil.example\\xe2\\x80\\xae'"
     assert "is not this server" in str(detail["reason"])
     assert ws["target"] == "/api/runs/abc/stream" and ws["detail"]["method"] == "WEBSOCKET"  # type: ignore[index]
     # a request that passed the guard writes no such row
