@@ -335,7 +335,7 @@ def run(settings: Settings | None = None) -> None:
         port=settings.port,
         log_level="info",
         ws="websockets-sansio",
-        http=limited_http_protocol(settings.max_incomplete_connections, settings.header_timeout_s),
+        http=limited_http_protocol(settings.max_incomplete_connections, settings.header_timeout_s, settings.max_header_bytes),
         limit_concurrency=settings.max_connections,
         timeout_keep_alive=5,
         # uvicorn believes X-Forwarded-For from 127.0.0.1 by default: any local process could then

@@ -9,6 +9,10 @@ httptools protocol that
   its first byte (or after the connection opened), and
 * refuses (closes at once) a new connection while ``max_incomplete`` connections are still
   sending headers, and
+* answers 431 and closes the connection once a request's line and headers exceed
+  ``max_header_bytes``, without waiting for the headers' end (``max_incomplete`` counts
+  connections, not bytes, and llhttp sets no bound of its own: 100 MB of headers were buffered
+  and answered); at most :data:`LINGER_BYTES` more are read and dropped before the close, and
 * closes a connection whose request body stops arriving: no body byte for ``header_timeout_s``
   while the server is reading (2050 connections that sent one byte of a 100-byte body held every
   slot of ``max_connections``, and everyone else got 503, for as long as they stayed open).
@@ -32,14 +36,58 @@ from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from server.principal import current_principal
 
+#: The answer to a request whose headers are over the bound (it is the last thing the connection sends).
+_HEADERS_TOO_LARGE = (
+    b"HTTP/1.1 431 Request Header Fields Too Large\r\n"
+    b"content-type: text/plain; charset=utf-8\r\n"
+    b"connection: close\r\n"
+    b"content-length: %d\r\n\r\n%s"
+)
 
-def limited_http_protocol(max_incomplete: int, header_timeout_s: float) -> type[HttpToolsProtocol]:
-    """An :class:`HttpToolsProtocol` subclass enforcing the two header limits (see the module docstring)."""
+
+#: Bytes read and dropped after a 431 before the connection is closed regardless [bytes].
+LINGER_BYTES = 1 << 16
+
+
+def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_header_bytes: int) -> type[HttpToolsProtocol]:
+    """An :class:`HttpToolsProtocol` subclass enforcing the header and body limits (see the module docstring)."""
     incomplete: set[Any] = set()
+    reason = f"request line and headers exceed {max_header_bytes} bytes (max_header_bytes)".encode()
+    too_large = _HEADERS_TOO_LARGE % (len(reason), reason)
 
     class LimitedHttpToolsProtocol(HttpToolsProtocol):
         _deadline: asyncio.TimerHandle | None = None
         _body_deadline: asyncio.TimerHandle | None = None
+        _header_bytes = 0  # bytes received since the present request began, while its headers are unfinished
+        _refused = False  # answered 431: the parser's further callbacks for this connection are ignored
+        _drained_bytes = 0  # received (and dropped) since then
+
+        def _refuse_headers(self) -> None:
+            self._refused = True
+            self._untrack()
+            if self.transport.is_closing():
+                return
+            self.transport.write(too_large)
+            if not self.transport.can_write_eof():  # TLS
+                self.transport.close()
+                return
+            # a lingering close: the FIN follows the answer, and what the client still sends is read and
+            # dropped for a while (closing with unread bytes would send a reset that can destroy the answer)
+            self.transport.write_eof()
+            self.loop.call_later(header_timeout_s, self.transport.close)
+
+        def data_received(self, data: bytes) -> None:
+            if self._refused:
+                self._drained_bytes += len(data)
+                if self._drained_bytes > LINGER_BYTES:
+                    self.transport.close()  # a client that keeps sending is cut off
+                return
+            if self in incomplete:
+                self._header_bytes += len(data)
+            super().data_received(data)
+            # still unfinished after this chunk: every byte counted belongs to the line and headers
+            if self in incomplete and self._header_bytes > max_header_bytes:
+                self._refuse_headers()
 
         def _arm_body(self) -> None:
             self._disarm_body()
@@ -85,21 +133,35 @@ def limited_http_protocol(max_incomplete: int, header_timeout_s: float) -> type[
             self._track()
 
         def on_message_begin(self) -> None:
+            if self._refused:
+                return
             super().on_message_begin()
             if self not in incomplete:
                 self._track()
 
         def on_headers_complete(self) -> None:
+            if self._refused:
+                return
+            # headers that arrived whole in one chunk are measured exactly here (4 bytes: ": " and CRLF)
+            size = len(self.url) + sum(len(name) + len(value) + 4 for name, value in self.headers)
+            if size > max_header_bytes:
+                self._refuse_headers()  # no app task is started for it
+                return
             self._untrack()
+            self._header_bytes = 0
             super().on_headers_complete()
             if not self.parser.should_upgrade():
                 self._arm_body()  # a request without a body completes at once and disarms it
 
         def on_body(self, body: bytes) -> None:
+            if self._refused:
+                return
             super().on_body(body)
             self._arm_body()
 
         def on_message_complete(self) -> None:
+            if self._refused:
+                return
             self._disarm_body()
             super().on_message_complete()
 

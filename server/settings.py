@@ -148,6 +148,12 @@ class Settings(BaseSettings):
     max_incomplete_connections: int = Field(
         default=100, ge=1, le=100_000, description="connections whose request headers are still incomplete"
     )
+    max_header_bytes: int = Field(
+        default=65_536,
+        ge=1024,
+        le=16_777_216,
+        description="a request's line and headers together may be this long, else 431 and the connection closes [bytes]",
+    )
     header_timeout_s: float = Field(
         default=10.0,
         gt=0.0,

@@ -171,6 +171,52 @@ def test_a_request_body_that_stops_arriving_is_closed_after_the_header_timeout(t
             s.close()
 
 
+def _read_all(s: socket.socket) -> bytes:
+    """Everything the server sends until it closes the connection."""
+    s.settimeout(10.0)
+    data = b""
+    while chunk := s.recv(65536):
+        data += chunk
+    return data
+
+
+def test_request_headers_are_bounded_by_max_header_bytes(tmp_path: Path) -> None:
+    """Found by the security review: 100 MB of request headers were read and answered. The line and headers
+    together are bounded by max_header_bytes (64 KiB by default): over it, 431 with the reason, then close."""
+    limit = Settings().max_header_bytes
+    assert limit == 65_536
+    pad = b"X-Pad: " + b"a" * 990 + b"\r\n"  # 1000 bytes a header line
+    with _served(tmp_path, {}) as (base, port):
+
+        def ask(n_lines: int) -> bytes:
+            with socket.create_connection(("127.0.0.1", port)) as s:
+                s.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n" + pad * n_lines + b"\r\n")
+                return _read_all(s)
+
+        assert ask(60).startswith(b"HTTP/1.1 200")  # 60 kB of headers: under the bound, served
+        refused = ask(70)  # 70 kB, complete: refused whether it is measured whole or while it arrives
+        assert refused.startswith(b"HTTP/1.1 431 "), refused[:200]
+        assert refused.endswith(f"request line and headers exceed {limit} bytes (max_header_bytes)".encode()), refused
+        # unfinished headers: refused once they pass the bound, without waiting for the blank line
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n" + pad * 70)
+            assert _read_all(s).startswith(b"HTTP/1.1 431 ")
+        # a client that goes on sending is cut off long before it has sent 100 MB
+        sent = 0
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.settimeout(10.0)
+            try:
+                s.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+                while sent < 100_000_000:
+                    s.sendall(pad * 64)
+                    sent += len(pad) * 64
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+        assert sent < 20_000_000, f"{sent} bytes of headers were read"
+        print(f"header flood: the connection was closed after {sent} bytes sent (socket buffers included)")
+        assert httpx.get(f"{base}/api/health", timeout=5).status_code == 200  # and the server still serves
+
+
 def _raw_stream(port: int, path: str) -> socket.socket:
     """A WebSocket client that completes the handshake and then never reads (a 4 KiB receive buffer)."""
     import base64
