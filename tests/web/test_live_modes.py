@@ -37,8 +37,10 @@ def wait_readout(base: str, rid: str, name: str, target: float, tol: float, time
         time.sleep(0.2)
     run = httpx.get(f"{base}/api/runs/{rid}").json()
     ended = [(e["kind"], e["message"]) for e in run.get("events", [])]
-    raise AssertionError(f"{name} not within {tol} of {target}: state {state.get('state')}, readouts {state.get('readouts')}, "
-                         f"run {run.get('status')} ({run.get('reason')}), events {ended}")
+    raise AssertionError(
+        f"{name} not within {tol} of {target}: state {state.get('state')}, readouts {state.get('readouts')}, "
+        f"run {run.get('status')} ({run.get('reason')}), events {ended}"
+    )
 
 
 @pytest.fixture(scope="module")
