@@ -1,10 +1,14 @@
 """Browser test of the sequence editor: build a sequence (add, remove, reorder, a refused
 cell), run it live, and see its stationary-point table in the run view (real server,
-headless Chromium, failing on console errors); screenshots at 1280 and 1920."""
+headless Chromium, failing on console errors); screenshots at 1280 and 1920.  The editor's
+bounds and mode lists are the published step schemas' (read here in Python as the oracle)."""
 
 from __future__ import annotations
 
-from playwright.sync_api import expect
+from typing import Any
+
+import httpx
+from playwright.sync_api import Route, expect
 
 from tests.web.test_pages import TIMEOUT_MS, shot
 
@@ -86,3 +90,73 @@ def test_steps_take_every_mode_pair_and_the_batch_document_carries_the_engine_co
     run_id = created.value.json()["id"]
     httpx.post(f"{server}/api/runs/{run_id}/cancel")  # the design would identify three points: not needed here
     expect(page.locator("body")).to_contain_text(run_id[:8], timeout=TIMEOUT_MS)
+
+
+#: Editor column -> (component schema, property) it is bounded by.
+STEP_FIELDS = {
+    "setpoint_rpm": ("SequenceStep", "setpoint_rpm"),
+    "load_torque_nm": ("SequenceStep", "load_torque_nm"),
+    "engine_torque_nm": ("SequenceStep", "engine_torque_nm"),
+    "throttle_deg": ("SequenceStep", "throttle_deg"),
+    "speed_rpm_per_s": ("RampRatesConfig", "speed_rpm_per_s"),
+    "band_rpm": ("SettleConfig", "band_rpm"),
+    "hold_s": ("SettleConfig", "hold_s"),
+    "timeout_s": ("SettleConfig", "timeout_s"),
+    "dwell_s": ("SequenceStep", "dwell_s"),
+    "record_s": ("SequenceStep", "record_s"),
+}
+
+
+def _number(prop: dict[str, Any]) -> dict[str, Any]:
+    return next((a for a in prop.get("anyOf", [prop]) if a.get("type") != "null"), prop)
+
+
+def _cells(page) -> dict[str, tuple[float, float]]:  # type: ignore[no-untyped-def]
+    rows = page.evaluate(
+        "[...document.querySelectorAll('#seq-step-0 input[type=number]')].map(i => [i.name.slice(0, -2), i.min, i.max])"
+    )
+    return {name: (float(lo), float(hi)) for name, lo, hi in rows}
+
+
+def test_the_editors_bounds_and_modes_are_the_published_step_schemas(page_and_errors, server):
+    page = page_and_errors[0]
+    defs = httpx.get(f"{server}/openapi.json").json()["components"]["schemas"]
+    page.goto("/#/sequences")
+    page.wait_for_function("window.sequenceView && window.sequenceView.previewPoints > 5", timeout=TIMEOUT_MS)
+    cells = _cells(page)
+    assert set(cells) == set(STEP_FIELDS)
+    for name, (component, prop) in STEP_FIELDS.items():
+        leaf = _number(defs[component]["properties"][prop])
+        want = (leaf.get("minimum", leaf.get("exclusiveMinimum")), leaf.get("maximum", leaf.get("exclusiveMaximum")))
+        assert cells[name] == want, (name, cells[name], want)
+    step = defs["SequenceStep"]["properties"]
+    for select, field in (("mode-0", "dyno_mode"), ("engine-mode-0", "engine_mode")):
+        values = page.evaluate(f"[...document.querySelectorAll(\"select[name='{select}'] option\")].map(o => o.value)")
+        assert values == step[field]["enum"], (select, values)
+    # an exclusive minimum of the schema is refused at the bound itself
+    page.fill("input[name='band_rpm-0']", "0")
+    expect(page.locator("input[name='band_rpm-0']")).to_have_attribute("title", "must be above 0 and at most 1000 rpm")
+
+    # a server publishing other bounds gets an editor with those bounds: nothing is typed into the page
+    def narrowed(route: Route) -> None:
+        spec = route.fetch().json()
+        schemas = spec["components"]["schemas"]
+        _number(schemas["SequenceStep"]["properties"]["setpoint_rpm"])["maximum"] = 6000
+        schemas["SettleConfig"]["properties"]["hold_s"]["maximum"] = 20
+        schemas["SequenceStep"]["properties"]["dwell_s"]["anyOf"] = [
+            {"type": "number", "minimum": 0, "maximum": 3600},
+            {"type": "null"},
+        ]
+        route.fulfill(json=spec)
+
+    page.route("**/openapi.json", narrowed)
+    page.reload()
+    page.wait_for_function("window.sequenceView && window.sequenceView.previewPoints > 5", timeout=TIMEOUT_MS)
+    assert _cells(page)["setpoint_rpm"][1] == 6000 and _cells(page)["hold_s"][1] == 20
+    page.fill("input[name='setpoint_rpm-0']", "7000")
+    expect(page.locator("input[name='setpoint_rpm-0']")).to_have_attribute("title", "must be between 0 and 6000 rpm")
+    page.fill("input[name='setpoint_rpm-0']", "1500")
+    page.fill("input[name='dwell_s-0']", "")  # nullable in this schema: an empty cell is allowed
+    expect(page.locator("input[name='dwell_s-0']")).not_to_have_class("cell-invalid")
+    page.fill("input[name='hold_s-0']", "30")
+    expect(page.locator("input[name='hold_s-0']")).to_have_attribute("title", "must be between 0 and 20 s")

@@ -3,6 +3,7 @@
 // A spec keeps what only the page knows: its label, when it shows, cross-field checks, a
 // `preset` starting value where the page starts elsewhere than the schema default, and a
 // `limit` naming a server setting (GET /api/meta limits) that narrows the schema's maximum.
+// The sequence editor's cells take theirs from the step schemas through `fieldBounds`.
 import { api } from "./api.js";
 
 let schemasPromise = null;
@@ -52,6 +53,38 @@ export function schemaAt(defs, kind, path, variant) {
   return prop;
 }
 
+/** A number schema's `min`/`max`, each with whether it is exclusive (only those the schema states). */
+function numberBounds(leaf) {
+  const out = {};
+  if (leaf.exclusiveMinimum !== undefined) Object.assign(out, { min: leaf.exclusiveMinimum, minExclusive: true });
+  else if (leaf.minimum !== undefined) Object.assign(out, { min: leaf.minimum, minExclusive: false });
+  if (leaf.exclusiveMaximum !== undefined) Object.assign(out, { max: leaf.exclusiveMaximum, maxExclusive: true });
+  else if (leaf.maximum !== undefined) Object.assign(out, { max: leaf.maximum, maxExclusive: false });
+  return out;
+}
+
+const allowsNull = (node, defs) =>
+  (deref(node, defs)?.anyOf || deref(node, defs)?.oneOf || []).some((a) => deref(a, defs)?.type === "null");
+
+/**
+ * The bounds of the field at dotted `path` of the component schema `component` (e.g. "SequenceStep",
+ * "settle.band_rpm"): `min`/`max` with their exclusivity, `enum`, and `optional` (null is allowed on
+ * the way to it and no level requires it: an empty cell is left out). `null` if there is no such field.
+ */
+export function fieldBounds(defs, component, path) {
+  let model = deref(defs[component], defs);
+  let optional = false;
+  let leaf = null;
+  for (const key of path.split(".")) {
+    const prop = model?.properties?.[key];
+    if (!prop) return null;
+    optional ||= allowsNull(prop, defs) && !(model.required || []).includes(key);
+    leaf = nonNull(prop, defs) || {};
+    model = leaf;
+  }
+  return { optional, ...numberBounds(leaf), ...(leaf.enum ? { enum: leaf.enum } : {}) };
+}
+
 const UNITS = [
   ["_rpm_per_s", "rpm/s"],
   ["_nms_per_rad", "Nm·s/rad"],
@@ -76,10 +109,7 @@ export async function withSchema(kind, specs) {
     const leaf = nonNull(prop, defs) || {};
     const out = { ...s };
     if (["number", "int"].includes(s.type)) {
-      if (leaf.exclusiveMinimum !== undefined) Object.assign(out, { min: leaf.exclusiveMinimum, minExclusive: true });
-      else if (leaf.minimum !== undefined) Object.assign(out, { min: leaf.minimum, minExclusive: false });
-      if (leaf.exclusiveMaximum !== undefined) Object.assign(out, { max: leaf.exclusiveMaximum, maxExclusive: true });
-      else if (leaf.maximum !== undefined) Object.assign(out, { max: leaf.maximum, maxExclusive: false });
+      Object.assign(out, numberBounds(leaf));
       // an integer beyond 2^53 - 1 is not exact in JavaScript (seeds allow 2^63 - 1)
       const cap = Math.min(
         s.limit ? (meta.limits[s.limit] ?? Infinity) : Infinity,

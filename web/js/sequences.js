@@ -3,22 +3,50 @@
 import { api } from "./api.js";
 import { el, fmt, humanize, toast } from "./ui.js";
 import { loadPlotly } from "./charts.js";
+import { fieldBounds, runSchemas } from "./schema.js";
 import { held } from "./session.js";
 
 const STORE = "enginebench.sequences";
-/** Columns: key, header, unit, [min, max], optional (empty = not sent). */
+/** Columns: key, header, unit, and the field's path in the SequenceStep schema (which gives its bounds). */
 const COLS = [
-  ["setpoint_rpm", "Speed setpoint", "rpm", [0, 8000], true],
-  ["load_torque_nm", "Load", "Nm", [-300, 300], true],
-  ["engine_torque_nm", "Engine torque", "Nm", [-100, 400], true],
-  ["throttle_deg", "Throttle", "deg", [0, 90], true],
-  ["speed_rpm_per_s", "Speed ramp", "rpm/s", [0, 100000], true],
-  ["band_rpm", "Settle band ±", "rpm", [0, 1000], true],
-  ["hold_s", "Settle hold", "s", [0, 600], true],
-  ["timeout_s", "Settle timeout", "s", [0, 3600], true],
-  ["dwell_s", "Dwell", "s", [0, 3600], false],
-  ["record_s", "Record last", "s", [0, 3600], false],
+  ["setpoint_rpm", "Speed setpoint", "rpm", "setpoint_rpm"],
+  ["load_torque_nm", "Load", "Nm", "load_torque_nm"],
+  ["engine_torque_nm", "Engine torque", "Nm", "engine_torque_nm"],
+  ["throttle_deg", "Throttle", "deg", "throttle_deg"],
+  ["speed_rpm_per_s", "Speed ramp", "rpm/s", "ramps.speed_rpm_per_s"],
+  ["band_rpm", "Settle band ±", "rpm", "settle.band_rpm"],
+  ["hold_s", "Settle hold", "s", "settle.hold_s"],
+  ["timeout_s", "Settle timeout", "s", "settle.timeout_s"],
+  ["dwell_s", "Dwell", "s", "dwell_s"],
+  ["record_s", "Record last", "s", "record_s"],
 ];
+/** What the page calls each engine mode (the modes themselves are the schema's enum). */
+const ENGINE_MODE_LABELS = { throttle: "throttle position", torque: "torque control", speed: "speed control" };
+
+/** The bounds of every column and of the two mode selects, from the published step schema. */
+async function stepBounds() {
+  const defs = await runSchemas();
+  const of = (path) => {
+    const b = fieldBounds(defs, "SequenceStep", path);
+    if (!b) throw new Error(`the server's SequenceStep schema has no field ${path}`);
+    return b;
+  };
+  return {
+    cols: Object.fromEntries(COLS.map(([key, , , path]) => [key, of(path)])),
+    dynoModes: of("dyno_mode").enum,
+    engineModes: of("engine_mode").enum,
+  };
+}
+
+/** "must be between 0 and 8000 rpm", or with "above"/"below" for an exclusive bound. */
+function rangeText({ min, max, minExclusive, maxExclusive }, unit) {
+  if (!minExclusive && !maxExclusive) return `must be between ${min} and ${max} ${unit}`;
+  return `must be ${minExclusive ? "above" : "at least"} ${min} and ${maxExclusive ? "below" : "at most"} ${max} ${unit}`;
+}
+
+function outOfRange({ min = -Infinity, max = Infinity, minExclusive, maxExclusive }, v) {
+  return (minExclusive ? v <= min : v < min) || (maxExclusive ? v >= max : v > max);
+}
 
 /** The bench's mode pairs, "dyno/engine" (engine_core.config.MODE_PAIRS). */
 const MODE_PAIRS = {
@@ -47,6 +75,7 @@ const sweepStep = (n) => ({
 const PRESET = [1500, 2000, 2500, 3000, 3500].map(sweepStep);
 
 export async function renderSequences(root) {
+  const bounds = await stepBounds();
   const view = (window.sequenceView = { steps: PRESET.map((s) => ({ ...s })), invalid: 0 });
   const body = el("tbody");
   const msg = el("div", { class: "form-error", id: "seq-msg", role: "alert" });
@@ -76,9 +105,10 @@ export async function renderSequences(root) {
   const preview = el("div", { class: "chart", id: "seq-preview", style: "height: 300px" });
 
   function cellError(step, key, raw) {
-    const col = COLS.find((c) => c[0] === key);
+    const unit = COLS.find((c) => c[0] === key)[2];
+    const b = bounds.cols[key];
     if (String(raw).trim() === "") {
-      if (!col[4]) return "required";
+      if (!b.optional) return "required";
       if (key === "setpoint_rpm" && step.dyno_mode === "speed") return "speed mode needs a setpoint";
       if (key === "setpoint_rpm" && step.engine_mode === "speed") return "T/n needs the engine's speed setpoint";
       if (key === "engine_torque_nm" && step.engine_mode === "torque") return "n/T needs an engine torque setpoint";
@@ -88,10 +118,8 @@ export async function renderSequences(root) {
       return "the engine's controller holds the throttle: leave it empty";
     const v = Number(raw);
     if (!Number.isFinite(v)) return "enter a number";
-    const [lo, hi] = col[3];
-    if (v < lo || v > hi) return `must be between ${lo} and ${hi} ${col[2]}`;
+    if (outOfRange(b, v)) return rangeText(b, unit);
     if (key === "record_s" && v > Number(step.dwell_s)) return "must not exceed the dwell";
-    if (["band_rpm", "timeout_s"].includes(key) && v === 0) return "must be above 0";
     return "";
   }
 
@@ -109,8 +137,7 @@ export async function renderSequences(root) {
       const keys = ["setpoint_rpm", "load_torque_nm", "throttle_deg", ...(engineMode === "torque" ? ["engine_torque_nm"] : [])];
       for (const k of keys) if (n(k) !== undefined) step[k] = n(k);
       if (n("speed_rpm_per_s") !== undefined) step.ramps = { speed_rpm_per_s: n("speed_rpm_per_s") };
-      if (n("band_rpm") !== undefined)
-        step.settle = { band_rpm: n("band_rpm"), hold_s: n("hold_s") ?? 2, timeout_s: n("timeout_s") ?? 30 };
+      if (n("band_rpm") !== undefined) step.settle = { band_rpm: n("band_rpm"), hold_s: n("hold_s"), timeout_s: n("timeout_s") }; // empty: the schema's default
       return step;
     });
   }
@@ -124,6 +151,8 @@ export async function renderSequences(root) {
             type: "number",
             step: "any",
             value: s[key] ?? "",
+            min: bounds.cols[key].min,
+            max: bounds.cols[key].max,
             style: "width: 78px",
             name: `${key}-${i}`,
             "aria-label": `step ${i + 1} ${key} [${unit}]`,
@@ -156,11 +185,7 @@ export async function renderSequences(root) {
         const mode = el(
           "select",
           { name: `mode-${i}`, "aria-label": `step ${i + 1} dyno mode` },
-          [
-            ["speed", "speed"],
-            ["torque", "torque"],
-            ["off", "off"],
-          ].map(([v, t]) => el("option", { value: v, text: t, selected: v === s.dyno_mode })),
+          bounds.dynoModes.map((v) => el("option", { value: v, text: v, selected: v === s.dyno_mode })),
         );
         mode.addEventListener("change", () => {
           s.dyno_mode = mode.value;
@@ -171,11 +196,7 @@ export async function renderSequences(root) {
         const engine = el(
           "select",
           { name: `engine-mode-${i}`, "aria-label": `step ${i + 1} engine mode` },
-          [
-            ["throttle", "throttle position"],
-            ["torque", "torque control"],
-            ["speed", "speed control"],
-          ].map(([v, t]) => el("option", { value: v, text: t, selected: v === engineMode })),
+          bounds.engineModes.map((v) => el("option", { value: v, text: ENGINE_MODE_LABELS[v] ?? v, selected: v === engineMode })),
         );
         const pair = MODE_PAIRS[`${s.dyno_mode}/${engineMode}`];
         engine.classList.toggle("cell-invalid", !pair);
