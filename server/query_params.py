@@ -1,15 +1,17 @@
-"""Unknown query parameters are refused (422 naming the parameter and the allowed ones), on every HTTP route.
+"""Unknown query parameters are refused (422 naming the parameter and the allowed ones), on every route.
 
 One app-wide dependency (:func:`refuse_unknown_query`, installed by the app factory) reads the matched
-route's declared query parameters, its dependencies' included, so a misspelt ``?start_s=`` on a route
-that takes ``t0`` is an error instead of a silently ignored filter.
+HTTP route's declared query parameters, its dependencies' included, so a misspelt ``?start_s=`` on a
+route that takes ``t0`` is an error instead of a silently ignored filter.  A WebSocket route asks
+:func:`unknown_query` itself once it has accepted the socket, and refuses as it refuses any other bad
+input: an ``error`` message with the 422 body, then close code 4422.
 """
 
 from __future__ import annotations
 
 from fastapi.dependencies import utils as dependency_utils
 from fastapi.dependencies.models import Dependant
-from fastapi.routing import APIRoute
+from fastapi.routing import APIRoute, APIWebSocketRoute
 from starlette.requests import HTTPConnection
 
 from server.errors import Unprocessable
@@ -17,7 +19,7 @@ from server.errors import Unprocessable
 _ALLOWED: dict[int, frozenset[str]] = {}
 
 
-def allowed_query(route: APIRoute) -> frozenset[str]:
+def allowed_query(route: APIRoute | APIWebSocketRoute) -> frozenset[str]:
     """The query parameter names ``route`` declares (by alias), its dependencies' included."""
     key = id(route)
     names = _ALLOWED.get(key)
@@ -34,13 +36,20 @@ def allowed_query(route: APIRoute) -> frozenset[str]:
     return names
 
 
-async def refuse_unknown_query(conn: HTTPConnection) -> None:
-    """Dependency: a 422 on ``field`` = the first query parameter the matched route does not declare."""
+def unknown_query(conn: HTTPConnection) -> Unprocessable | None:
+    """The 422 (``field`` = the parameter) for the first query parameter the matched route does not declare, or ``None``."""
     route = conn.scope.get("route")
-    if conn.scope["type"] != "http" or not isinstance(route, APIRoute) or not conn.query_params:
-        return
+    if not isinstance(route, APIRoute | APIWebSocketRoute) or not conn.query_params:
+        return None
     allowed = allowed_query(route)
     for name in conn.query_params:
         if name not in allowed:
             allowed_text = ", ".join(sorted(allowed)) if allowed else "none"
-            raise Unprocessable(f"unknown query parameter {name!r}; this endpoint takes: {allowed_text}", field=name)
+            return Unprocessable(f"unknown query parameter {name!r}; this endpoint takes: {allowed_text}", field=name)
+    return None
+
+
+async def refuse_unknown_query(conn: HTTPConnection) -> None:
+    """Dependency: raise :func:`unknown_query`'s 422 on an HTTP request (a WebSocket route checks after accepting)."""
+    if conn.scope["type"] == "http" and (refused := unknown_query(conn)) is not None:
+        raise refused

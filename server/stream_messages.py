@@ -21,7 +21,8 @@ STREAM_MESSAGES: dict[StreamMessageType, str] = {
     "`kind` is one of the event kinds below;",
     "end": '`{"type": "end", "status"}` last; a finished run sends `hello` and `end` at once;',
     "error": '`{"type": "error", "error": {"status", "code", "message", "field"}}`, then close code 4000 + status '
-    "(a bad request, or credentials revoked while the stream is open: 4401).",
+    "with the message as its reason (an unknown channel or query parameter: 4422, an unknown run: 4404, "
+    "credentials revoked while the stream is open: 4401).",
 }
 
 #: Every ``kind`` an ``event`` message carries, with what it means.

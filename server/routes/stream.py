@@ -5,6 +5,10 @@ Messages: ``{"type": "hello", "run_id", "status", "units"}`` once, then ``frame`
 ``{"type": "end", "status"}``.  A finished run gets ``hello`` and ``end`` at once; clients
 backfill over ``GET /api/runs/{id}/signals``.
 
+Bad input (an unknown channel, an unknown query parameter, an unknown run) is refused after the
+socket is accepted: one ``error`` message with the REST error body, then close code 4000 + its
+HTTP status (4422, 4404) with the message as the close reason.
+
 A stream outlives no credential: while it is open its caller's credentials are checked again
 every ``stream_auth_check_s`` (default 2 s), and a revoked token, an ended session (logout)
 or a removed user closes it with an ``error`` message and code 4401.  A revocation made through
@@ -26,6 +30,7 @@ from engine_core import CHANNEL_UNITS, CHANNELS
 from server.connlimits import stream_slot
 from server.errors import ApiError, Unauthorized
 from server.permissions import authenticate, require
+from server.query_params import unknown_query
 from server.services import RunService
 from server.stream_messages import message as stream_message
 
@@ -36,6 +41,10 @@ router = APIRouter()
 async def stream(websocket: WebSocket, run_id: str, channels: str | None = None) -> None:
     service: RunService = websocket.app.state.service
     await websocket.accept()
+    bad_query = unknown_query(websocket)
+    if bad_query is not None:
+        await _error_close(websocket, bad_query.status, bad_query.code, bad_query.message, bad_query.field)
+        return
     names = [n for n, _ in CHANNELS if n != "time_s"]
     if channels:
         names = [c.strip() for c in channels.split(",") if c.strip() and c.strip() != "time_s"]
@@ -129,7 +138,12 @@ async def _drain(websocket: WebSocket) -> None:
 async def _error_close(websocket: WebSocket, status: int, code: str, message: str, field: str | None) -> None:
     body = stream_message("error", error={"status": status, "code": code, "message": message, "field": field})
     await websocket.send_text(json.dumps(body))
-    await websocket.close(code=4000 + status)
+    await websocket.close(code=4000 + status, reason=_close_reason(message))
+
+
+def _close_reason(message: str) -> str:
+    """``message`` cut to the 123 bytes a close frame's reason may hold (UTF-8)."""
+    return message.encode()[:123].decode(errors="ignore")
 
 
 def _units(names: list[str]) -> dict[str, str]:

@@ -20,6 +20,7 @@ from typing import Any, get_args
 import httpx
 import pytest
 from sqlmodel import Session, create_engine
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from engine_core import RUN_KINDS
@@ -156,6 +157,29 @@ def test_an_unknown_query_parameter_is_a_422_naming_it_and_the_allowed_ones(http
     assert _error(http.get("/api/models", params={"page": 2}), 422)["field"] == "page"
     assert _error(http.get("/api/health", params={"x": 1}), 422)["message"].endswith("takes: none")
     assert http.get(f"/api/runs/{rid}/signals", params={"t0": 0, "max_points": 10}).status_code == 200
+
+
+def test_the_stream_refuses_an_unknown_query_parameter_as_it_refuses_an_unknown_channel(
+    http: httpx.Client, server: tuple[str, Path]
+) -> None:
+    rid = _bench(http)
+    base = server[0].replace("http://", "ws://") + f"/api/runs/{rid}/stream"
+    closes = {}
+    for query, field in (("channel=speed_rpm", "channel"), ("channels=speed", "channels")):
+        with connect(f"{base}?{query}", open_timeout=10) as ws:
+            msg = json.loads(ws.recv(timeout=10))
+            assert msg["type"] == "error" and msg["error"]["status"] == 422 and msg["error"]["code"] == "invalid", msg
+            assert msg["error"]["field"] == field, msg
+            with pytest.raises(ConnectionClosed):
+                ws.recv(timeout=10)
+            closes[field] = (ws.close_code, ws.close_reason, msg["error"]["message"])
+    code, reason, message = closes["channel"]
+    assert (
+        code == closes["channels"][0] == 4422
+        and reason == message == "unknown query parameter 'channel'; this endpoint takes: channels"
+    )
+    with connect(f"{base}?channels=speed_rpm", open_timeout=10) as ws:  # the declared one is still taken
+        assert json.loads(ws.recv(timeout=10))["type"] == "hello"
 
 
 def test_run_kind_and_status_are_enums_in_the_openapi_schema(http: httpx.Client) -> None:
