@@ -37,6 +37,8 @@ from server.jobs import JobRunner
 from server.live import LiveManager
 from server.methods import install_method_fallback
 from server.origin import OriginGuard
+from server.permissions import Permission, iter_routes
+from server.principal import ROLES
 from server.query_params import refuse_unknown_query
 from server.retention import Retention
 from server.routes import admin, auth, datasets, live, meta, model_export, models, preview, runs, static, stream, sweeps, tuner
@@ -167,13 +169,14 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     for name, sub in config_schema.pop("$defs", {}).items():
         components.setdefault(name, sub)
     components["RunConfig"] = config_schema
-    _document_errors(schema)
+    _document_errors(schema, {(r.path, m.lower()): r.permission for r in iter_routes(app) for m in r.methods})
     app.openapi_schema = schema
     return schema
 
 
 _ERROR_STATUS = {
-    "403": "Refused: a state change or WebSocket from a foreign browser Origin",
+    "403": "Refused: the caller's role is below the endpoint's or it does not own the run or dataset, a session's "
+    "state change lacks its X-CSRF-Token, or a state change or WebSocket came from a foreign browser Origin",
     "404": "Not found: no run or model with that id",
     "409": "Conflict: the run is not in a state that allows this (finished, not live, lease held by another client), or every live-session slot is taken",
     "413": "The request body is larger than max_body_bytes",
@@ -186,9 +189,11 @@ _ERROR_STATUS = {
 }
 
 
-def _document_errors(schema: dict[str, Any]) -> None:
+def _document_errors(schema: dict[str, Any], permissions: dict[tuple[str, str], Permission | None]) -> None:
     """Give every error response the real body (:class:`~server.schemas.ErrorResponse`), not
-    FastAPI's default ``{"detail": [...]}``, and list the guard's 403 and the body limit's 413."""
+    FastAPI's default ``{"detail": [...]}``; list the guard's 403, the body limit's 413 and what each
+    operation's declared permission (``permissions``, by path and lower-case method) can refuse:
+    401 when it needs a role, 403 when the role is above the lowest or it checks the owner, 429 with a quota."""
     components = schema["components"]["schemas"]
     for name in ("HTTPValidationError", "ValidationError"):
         components.pop(name, None)
@@ -197,9 +202,16 @@ def _document_errors(schema: dict[str, Any]) -> None:
         components[name] = sub
     components["ErrorResponse"] = error_schema
     body = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}
-    for ops in schema.get("paths", {}).values():
+    for path, ops in schema.get("paths", {}).items():
         for method, op in ops.items():
             responses = op.setdefault("responses", {})
+            perm = permissions.get((path, method))
+            if perm is not None and perm.role is not None:
+                responses.setdefault("401", {})
+                if perm.role != ROLES[0] or perm.owner:
+                    responses.setdefault("403", {})
+                if perm.quota:
+                    responses.setdefault("429", {})
             if method in ("post", "put", "patch", "delete"):
                 responses.setdefault("403", {})
                 if "requestBody" in op:

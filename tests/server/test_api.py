@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from engine_core.config import RUN_KINDS
 from engine_core.plant.layout import CHANNELS
 from server.app import create_app
+from server.permissions import iter_routes
 from server.settings import Settings
 from tests.server.conftest import wait_terminal
 
@@ -320,7 +321,7 @@ def test_openapi_documents_the_real_error_body(client: TestClient) -> None:
 
     spec = client.get("/openapi.json").json()
     post = spec["paths"]["/api/runs"]["post"]["responses"]
-    for status in ("403", "413", "422", "409", "503"):
+    for status in ("401", "403", "413", "422", "409", "429", "503"):
         assert post[status]["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/ErrorResponse"}, status
     assert "HTTPValidationError" not in json.dumps(spec)
     assert "WS /api/runs/{run_id}/stream" in spec["info"]["description"]
@@ -329,6 +330,28 @@ def test_openapi_documents_the_real_error_body(client: TestClient) -> None:
     schema = {**spec["components"]["schemas"]["ErrorResponse"], "components": spec["components"]}
     jsonschema.validate(body, schema)  # its $refs resolve in the embedded components
     assert body["error"]["field"] == "duration_s"
+
+
+def test_openapi_documents_every_refusal_a_routes_permission_can_give(client: TestClient) -> None:
+    """401 where a role is needed, 403 where the role is above the lowest or the owner is checked, 429 where a quota is."""
+    paths = client.get("/openapi.json").json()["paths"]
+    error = {"$ref": "#/components/schemas/ErrorResponse"}
+    checked = 0
+    for route in iter_routes(client.app):
+        perm = route.permission
+        if route.websocket or perm is None or perm.role is None or route.path not in paths:
+            continue
+        for method in route.methods - {"HEAD"}:
+            responses = paths[route.path][method.lower()]["responses"]
+            wanted = {"401", *(["403"] if perm.role != "viewer" or perm.owner else []), *(["429"] if perm.quota else [])}
+            for status in wanted:
+                assert responses.get(status, {}).get("content", {}).get("application/json", {}).get("schema") == error, (
+                    method,
+                    route.path,
+                    status,
+                )
+            checked += 1
+    assert checked >= 40, checked
 
 
 def test_cancel_ends_a_live_session_as_a_cancel_not_an_emergency_stop(client: TestClient) -> None:

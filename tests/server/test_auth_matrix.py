@@ -137,6 +137,7 @@ def _expected(required: str | None, caller: Caller) -> int | None:
 
 def test_rest_matrix_every_cell(world: tuple[TestClient, dict[str, list[Caller]]]) -> None:
     client, callers = world
+    spec = client.get("/openapi.json").json()["paths"]
     cells = 0
     for method, path, perm in endpoints(client.app):
         if method == "WS" or path == "/api/auth/logout":
@@ -153,6 +154,11 @@ def test_rest_matrix_every_cell(world: tuple[TestClient, dict[str, list[Caller]]
                 else:
                     assert r.status_code == want, where
                     assert r.json()["error"]["code"] in ("unauthenticated", "forbidden"), where
+                if r.status_code in (401, 403, 429) and path in spec:  # a refusal the route gives is in its OpenAPI entry
+                    documented = spec[path][method.lower()]["responses"].get(str(r.status_code), {})
+                    assert documented.get("content", {}).get("application/json", {}).get("schema") == {
+                        "$ref": "#/components/schemas/ErrorResponse"
+                    }, f"{where}: not documented"
                 cells += 1
     assert cells >= 35 * 9
 
