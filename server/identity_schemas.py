@@ -28,6 +28,7 @@ class UserPublic(BaseModel):
     username: str
     role: Role
     created_at: datetime
+    url: str = Field(description="this user's URL (GET it as an admin)")
 
 
 class UserCreate(BaseModel):
@@ -65,6 +66,7 @@ class TokenPublic(BaseModel):
     role: Role
     created_at: datetime
     revoked_at: datetime | None
+    url: str = Field(description="this token's URL (GET it as its owner or an admin)")
 
 
 class TokenCreated(TokenPublic):

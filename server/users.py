@@ -208,6 +208,14 @@ class Identity:
             rows = s.exec(select(UserRow).order_by(col(UserRow.username))).all()
         return [UserInfo(r.username, r.role, r.created_at) for r in rows]  # type: ignore[arg-type]
 
+    def get_user(self, username: str) -> UserInfo:
+        """One user; a 404 naming ``username`` when there is none."""
+        with self.db.read() as s:
+            row = s.get(UserRow, username)
+        if row is None:
+            raise NotFound(f"no user {username!r}", field="username")
+        return UserInfo(row.username, row.role, row.created_at)  # type: ignore[arg-type]
+
     def has_admin(self) -> bool:
         with self.db.read() as s:
             return s.exec(select(UserRow).where(UserRow.role == "admin")).first() is not None
@@ -399,6 +407,14 @@ class Identity:
                 stmt = stmt.where(TokenRow.username == username)
             rows = s.exec(stmt).all()
         return [TokenInfo(r.id, r.username, r.name, r.role, r.created_at, r.revoked_at) for r in rows]  # type: ignore[arg-type]
+
+    def get_token(self, token_id: str, by: Principal) -> TokenInfo:
+        """One of ``by``'s tokens (an admin's: anyone's); another user's is a 404, as a missing one."""
+        with self.db.read() as s:
+            row = s.get(TokenRow, token_id)
+        if row is None or (row.username != by.username and not by.has("admin")):
+            raise NotFound(f"no token {token_id!r}", field="id")
+        return TokenInfo(row.id, row.username, row.name, row.role, row.created_at, row.revoked_at)  # type: ignore[arg-type]
 
     def revoke_token(self, token_id: str, by: Principal) -> TokenInfo:
         def _do(s: Session) -> TokenInfo:

@@ -28,7 +28,7 @@ def _retention(request: Request) -> Retention:
 
 
 def _user(u: UserInfo) -> I.UserPublic:
-    return I.UserPublic(username=u.username, role=u.role, created_at=u.created_at)
+    return I.UserPublic(username=u.username, role=u.role, created_at=u.created_at, url=f"/api/users/{u.username}")
 
 
 def _utc(t: datetime | None) -> datetime | None:
@@ -43,12 +43,29 @@ def list_users(request: Request) -> list[I.UserPublic]:
     return [_user(u) for u in _identity(request).list_users()]
 
 
-@router.post("/users", status_code=201, dependencies=[require("admin", audit="user.create")], responses={409: {}, 422: {}})
-def add_user(body: I.UserCreate, request: Request) -> I.UserPublic:
+@router.post(
+    "/users",
+    status_code=201,
+    dependencies=[require("admin", audit="user.create")],
+    responses={
+        201: {"headers": {"Location": {"description": "the new user's URL", "schema": {"type": "string"}}}},
+        409: {},
+        422: {},
+    },
+)
+def add_user(body: I.UserCreate, request: Request, response: Response) -> I.UserPublic:
+    """A new user; their URL in ``Location``."""
     entry = audit.pending()
     if entry is not None:
         entry.target, entry.detail = body.username, {"role": body.role}
-    return _user(_identity(request).add_user(body.username, body.password, body.role))
+    created = _user(_identity(request).add_user(body.username, body.password, body.role))
+    response.headers["Location"] = created.url
+    return created
+
+
+@router.get("/users/{username}", dependencies=Admin, responses={404: {}})
+def get_user(username: str, request: Request) -> I.UserPublic:
+    return _user(_identity(request).get_user(username))
 
 
 @router.patch("/users/{username}", dependencies=[require("admin", audit="user.set_role")], responses={404: {}, 409: {}})

@@ -24,7 +24,13 @@ def _identity(request: Request) -> Identity:
 
 def _token(info: TokenInfo) -> I.TokenPublic:
     return I.TokenPublic(
-        id=info.id, username=info.username, name=info.name, role=info.role, created_at=info.created_at, revoked_at=info.revoked_at
+        id=info.id,
+        username=info.username,
+        name=info.name,
+        role=info.role,
+        created_at=info.created_at,
+        revoked_at=info.revoked_at,
+        url=f"/api/tokens/{info.id}",
     )
 
 
@@ -109,14 +115,27 @@ def list_tokens(request: Request, all_users: Annotated[bool, Query(alias="all")]
     return [_token(t) for t in _identity(request).list_tokens(who)]
 
 
-@router.post("/tokens", status_code=201, dependencies=[require("viewer", audit="token.create")], responses={403: {}})
-def create_token(body: I.TokenCreate, request: Request) -> I.TokenCreated:
-    """A new token with a role no higher than the caller's; its secret is in this response only."""
+@router.post(
+    "/tokens",
+    status_code=201,
+    dependencies=[require("viewer", audit="token.create")],
+    responses={201: {"headers": {"Location": {"description": "the new token's URL", "schema": {"type": "string"}}}}, 403: {}},
+)
+def create_token(body: I.TokenCreate, request: Request, response: Response) -> I.TokenCreated:
+    """A new token with a role no higher than the caller's; its secret is in this response only, its URL in ``Location``."""
     entry = audit.pending()
     if entry is not None:
         entry.detail = {"role": body.role or current_principal().role, "name": body.name}
     info, secret = _identity(request).create_token(current_principal(), body.name, body.role)
-    return I.TokenCreated(**_token(info).model_dump(), token=secret)
+    created = I.TokenCreated(**_token(info).model_dump(), token=secret)
+    response.headers["Location"] = created.url
+    return created
+
+
+@router.get("/tokens/{token_id}", dependencies=[require("viewer")], responses={404: {}})
+def get_token(token_id: str, request: Request) -> I.TokenPublic:
+    """One of the caller's tokens (an admin may read anyone's); another user's is a 404, as a missing one. No secret."""
+    return _token(_identity(request).get_token(token_id, current_principal()))
 
 
 @router.delete("/tokens/{token_id}", dependencies=[require("viewer", audit="token.revoke")], responses={404: {}})

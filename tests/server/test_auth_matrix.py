@@ -55,8 +55,10 @@ POLICY: dict[tuple[str, str], str | None] = {
     ("GET", "/api/auth/me"): "viewer",
     ("GET", "/api/tokens"): "viewer",
     ("POST", "/api/tokens"): "viewer",
+    ("GET", "/api/tokens/{token_id}"): "viewer",
     ("DELETE", "/api/tokens/{token_id}"): "viewer",
     ("GET", "/api/users"): "admin",
+    ("GET", "/api/users/{username}"): "admin",
     ("POST", "/api/users"): "admin",
     ("PATCH", "/api/users/{username}"): "admin",
     ("DELETE", "/api/users/{username}"): "admin",
@@ -229,3 +231,32 @@ def test_login_cookie_flags_csrf_and_throttle(world: tuple[TestClient, dict[str,
     r = client.post("/api/auth/login", json={"username": "operator1", "password": "correct-horse-42"})
     assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
     client.cookies.clear()
+
+
+def test_a_new_token_and_a_new_user_answer_location_and_can_be_read_there(
+    world: tuple[TestClient, dict[str, list[Caller]]],
+) -> None:
+    client, callers = world
+    engineer, viewer, admin = callers["engineer"][0], callers["viewer"][0], callers["admin"][0]
+    r = engineer.request(client, "POST", "/api/tokens", json={"name": "located"})
+    assert r.status_code == 201, r.text
+    created = r.json()
+    assert r.headers["Location"] == created["url"] == f"/api/tokens/{created['id']}"
+    own = engineer.request(client, "GET", r.headers["Location"])
+    assert own.status_code == 200 and own.json() == {k: v for k, v in created.items() if k != "token"}, own.text
+    assert admin.request(client, "GET", r.headers["Location"]).json()["username"] == "engineer1"  # an admin reads anyone's
+    # another user's token is as missing as a token that does not exist
+    for caller, path in ((viewer, r.headers["Location"]), (engineer, "/api/tokens/nope")):
+        refused = caller.request(client, "GET", path)
+        assert refused.status_code == 404 and refused.json()["error"]["field"] == "id", refused.text
+    assert Caller(None, None, "none").request(client, "GET", r.headers["Location"]).status_code == 401
+    r = admin.request(
+        client, "POST", "/api/users", json={"username": "located1", "password": "correct-horse-42", "role": "viewer"}
+    )
+    assert r.status_code == 201, r.text
+    assert r.headers["Location"] == r.json()["url"] == "/api/users/located1"
+    got = admin.request(client, "GET", r.headers["Location"])
+    assert got.status_code == 200 and got.json() == r.json(), got.text
+    assert engineer.request(client, "GET", r.headers["Location"]).status_code == 403
+    missing = admin.request(client, "GET", "/api/users/nobody")
+    assert missing.status_code == 404 and missing.json()["error"]["field"] == "username"
