@@ -41,8 +41,14 @@ class DatasetPublic(DatasetSummary):
 
 
 class DatasetList(BaseModel):
+    """One page of the datasets, newest first (paged as the run list: by offset, or after ``next_cursor``)."""
+
     items: list[DatasetSummary]
     total: int
+    has_more: bool = Field(description="a page follows this one")
+    next_cursor: str | None = Field(description="pass as cursor for the next page, read from the index however deep")
+    limit: int
+    offset: int
 
 
 class DatasetSignals(BaseModel):

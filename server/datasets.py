@@ -28,7 +28,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 from pydantic import ValidationError
-from sqlalchemy import func
+from sqlalchemy import ColumnElement, func, tuple_
 from sqlmodel import col, select
 
 from engine_core import (
@@ -44,6 +44,7 @@ from engine_core import (
 )
 from server import audit
 from server import dataset_schemas as D
+from server.cursor import decode_cursor, encode_cursor
 from server.db import Database, DatasetRow, utcnow
 from server.errors import NotFound, Unprocessable
 from server.principal import current_principal
@@ -57,6 +58,8 @@ CHUNK_BYTES = 1 << 20
 #: Dataset views decoded at once, and views kept (a view is at most signals_max_points per channel).
 DECODE_SLOTS = 2
 VIEW_CACHE = 16
+#: The datasets' one order, as a cursor sort key of :mod:`server.cursor` (the run list's, as the models' list).
+_SORT = "-created_at"
 
 
 class DatasetService:
@@ -207,14 +210,32 @@ class DatasetService:
     def get(self, dataset_id: str) -> D.DatasetPublic:
         return self._public(self._row(dataset_id))
 
-    def list(self, *, limit: int, offset: int) -> D.DatasetList:
+    def list(self, *, limit: int, offset: int = 0, cursor: str | None = None) -> D.DatasetList:
+        """Newest first (ties by id, descending), by ``offset`` or after a keyset ``cursor`` (:mod:`server.cursor`), not both."""
+        if cursor is not None and offset:
+            raise Unprocessable("give either offset or cursor, not both", field="cursor")
+        created, key = col(DatasetRow.created_at), col(DatasetRow.id)
+        kept: list[ColumnElement[bool]] = [col(DatasetRow.deleted_at).is_(None)]
+        page = list(kept)
+        if cursor is not None:
+            after_created, after_id = decode_cursor(cursor, _SORT)
+            page.append(tuple_(created, key) < tuple_(after_created, after_id))
         with self.db.read() as session:
-            kept = col(DatasetRow.deleted_at).is_(None)
-            total = session.exec(select(func.count()).select_from(DatasetRow).where(kept)).one()
+            total = session.exec(select(func.count()).select_from(DatasetRow).where(*kept)).one()
             rows = session.exec(
-                select(DatasetRow).where(kept).order_by(col(DatasetRow.created_at).desc()).offset(offset).limit(limit)
+                select(DatasetRow).where(*page).order_by(created.desc(), key.desc()).offset(offset).limit(limit + 1)
             ).all()
-        return D.DatasetList(items=[D.DatasetSummary(**D.dataset_fields(r)) for r in rows], total=int(total))
+        has_more = len(rows) > limit
+        rows = rows[:limit]
+        next_cursor = encode_cursor(_SORT, rows[-1].created_at, rows[-1].id) if has_more else None
+        return D.DatasetList(
+            items=[D.DatasetSummary(**D.dataset_fields(r)) for r in rows],
+            total=int(total),
+            has_more=has_more,
+            next_cursor=next_cursor,
+            limit=limit,
+            offset=offset,
+        )
 
     def update(self, dataset_id: str, update: D.DatasetUpdate) -> D.DatasetPublic:
         row = self._row(dataset_id)
@@ -256,12 +277,22 @@ class DatasetService:
         time_s, channels, units = load_dataset_file(self.directory / row.data_file)
         return row, {"time_s": time_s, **channels}, units
 
-    def signals(self, dataset_id: str, *, max_points: int | None) -> D.DatasetSignals:
-        """Every channel, decimated to at most ``signals_max_points`` points whatever is asked (as a run's)."""
+    def signals(self, dataset_id: str, *, channels: str | None = None, max_points: int | None) -> D.DatasetSignals:
+        """The chosen channels (``channels``: comma-separated names; default all), decimated to at most
+        ``signals_max_points`` points whatever is asked, as a run's signals."""
+        limit = min(max_points or self.settings.signals_default_max_points, self.settings.signals_max_points)
+        row = self._row(dataset_id)  # 404 for a missing or deleted dataset, before any cache
+        wanted = _parse_channels(channels, [c["name"] for c in row.channels if c["name"] != "time_s"])
+        view = self._view(dataset_id, limit)
+        if wanted is None:
+            return view
+        units = {n: u for n, u in view.units.items() if n == "time_s" or n in wanted}
+        return view.model_copy(update={"channels": {n: view.channels[n] for n in wanted}, "units": units})
+
+    def _view(self, dataset_id: str, limit: int) -> D.DatasetSignals:
+        """Every channel of a dataset decimated to ``limit`` points (made once, then kept)."""
         from server.decimate import minmax_decimate
 
-        limit = min(max_points or self.settings.signals_default_max_points, self.settings.signals_max_points)
-        self._row(dataset_id)  # 404 for a missing or deleted dataset, before any cache
         key = (dataset_id, limit)
         with self._decode_slots:
             with self._views_lock:
@@ -389,3 +420,16 @@ def export_channels(
     if fmt == "mat":
         return f"{stem}.mat", "application/x-matlab-data", table_mat_bytes(channels, units, meta)
     raise Unprocessable(f"unknown export format {fmt!r}; allowed: csv, parquet, mf4, mat", field="format")
+
+
+def _parse_channels(channels: str | None, available: list[str]) -> list[str] | None:
+    """The requested channel names (``None``: all), checked against the dataset's; ``time_s`` is always sent."""
+    if not channels:
+        return None
+    names = [c.strip() for c in channels.split(",") if c.strip()]
+    unknown = [n for n in names if n not in available and n != "time_s"]
+    if unknown:
+        raise Unprocessable(
+            f"unknown channel(s) {', '.join(unknown)}; this dataset has: {', '.join(available)}", field="channels"
+        )
+    return list(dict.fromkeys(n for n in names if n != "time_s"))

@@ -131,8 +131,10 @@ def list_datasets(
     service: Datasets,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    cursor: Annotated[str | None, Query(max_length=400, description="next_cursor of the previous page")] = None,
 ) -> D.DatasetList:
-    return service.list(limit=limit, offset=offset)
+    """Datasets, newest first: pages by offset, or after the previous page's next_cursor (flat however deep)."""
+    return service.list(limit=limit, offset=offset, cursor=cursor)
 
 
 @router.get("/api/datasets/{dataset_id}", responses={404: {}}, dependencies=[require("viewer")])
@@ -144,15 +146,16 @@ def get_dataset(dataset_id: str, service: Datasets) -> D.DatasetPublic:
 def dataset_signals(
     dataset_id: str,
     service: Datasets,
+    channels: Annotated[str | None, Query(max_length=2000, description="comma-separated channel names; default all")] = None,
     max_points: Annotated[int | None, Query(ge=10, le=1_000_000)] = None,
 ) -> D.DatasetSignals:
-    """Every channel, min/max-decimated to about ``max_points`` so peaks survive (for preview plots).
+    """Chosen channels (default every one), min/max-decimated to about ``max_points`` so peaks survive (for preview plots).
 
     As for a run's signals, at most ``signals_max_points`` per channel whatever is asked (default
     ``signals_default_max_points``): the response and its memory stay bounded; its ``max_points``
     says what was applied.
     """
-    return service.signals(dataset_id, max_points=max_points)
+    return service.signals(dataset_id, channels=channels, max_points=max_points)
 
 
 @router.patch(

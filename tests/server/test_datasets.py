@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from fastapi.testclient import TestClient
 
 from engine_core.identification import fit_percent
 from server.app import create_app
+from server.db import DatasetRow
 from server.settings import Settings
 from tests.server.conftest import wait_for, wait_terminal
 
@@ -347,3 +349,53 @@ def test_run_and_dataset_exports_read_back_with_units_and_metadata(api: tuple[Te
     mat = scipy.io.loadmat(io.BytesIO(client.get(f"/api/runs/{run_id}/export.mat").content))
     assert mat["speed_rpm"].shape == (500, 1) and str(mat["units"]["speed_rpm"][0, 0][0]) == "rpm"
     assert json.loads(str(mat["metadata"][0]))["kind"] == "bench"
+
+
+def test_the_dataset_list_pages_by_keyset_cursor_as_the_run_list_does(client: TestClient) -> None:
+    """On both back ends: the cursor walk equals the offset list (newest first, ties broken by id), with the run list's 422s."""
+    ids = [_upload(client, f"d{k}.csv", _csv({"time_s": GOOD_T, "u": GOOD_U})).json()["id"] for k in range(5)]
+    tie = datetime(2026, 1, 2, 3, 4, 5, 678901, tzinfo=UTC)
+
+    def same_time(session: Any) -> None:  # two datasets made in the same instant: the id decides their order
+        for dataset_id in ids[1:3]:
+            row = session.get(DatasetRow, dataset_id)
+            row.created_at = tie
+            session.add(row)
+
+    client.app.state.service.db.write(same_time)  # type: ignore[attr-defined]
+    seen: list[str] = []
+    cursor = None
+    while True:
+        page = client.get("/api/datasets", params={"limit": 2, **({"cursor": cursor} if cursor else {})})
+        assert page.status_code == 200, page.text
+        body = page.json()
+        seen += [d["id"] for d in body["items"]]
+        assert body["has_more"] == (body["next_cursor"] is not None) and body["total"] == 5 and body["limit"] == 2
+        if not body["has_more"]:
+            break
+        cursor = body["next_cursor"]
+    by_offset = [d["id"] for d in client.get("/api/datasets", params={"limit": 50}).json()["items"]]
+    assert seen == by_offset and sorted(seen) == sorted(ids)
+    assert by_offset[-2:] == sorted(ids[1:3], reverse=True)  # the oldest pair, id descending as the run list's ties
+    both = client.get("/api/datasets", params={"cursor": cursor, "offset": 2})
+    assert both.status_code == 422 and both.json()["error"]["field"] == "cursor"
+    bad = client.get("/api/datasets", params={"cursor": "not-a-cursor"})
+    assert bad.status_code == 422 and bad.json()["error"]["field"] == "cursor", bad.text
+
+
+def test_dataset_signals_take_a_channels_filter_as_a_runs_do(client: TestClient) -> None:
+    y = np.cos(np.arange(50) / 5.0)
+    body = _csv({"time_s": GOOD_T, "u": GOOD_U, "y": y}, units={"u": "V", "y": "Nm"})
+    dataset_id = _upload(client, "uy.csv", body).json()["id"]
+    every = client.get(f"/api/datasets/{dataset_id}/signals").json()
+    assert set(every["channels"]) == {"u", "y"}
+    r = client.get(f"/api/datasets/{dataset_id}/signals", params={"channels": " y ,time_s"})
+    assert r.status_code == 200, r.text
+    only = r.json()
+    assert list(only["channels"]) == ["y"] and only["t"] == every["t"] and only["channels"]["y"] == every["channels"]["y"]
+    assert only["units"]["y"] == "Nm" and "u" not in only["units"]
+    bad = client.get(f"/api/datasets/{dataset_id}/signals", params={"channels": "y,torque"})
+    assert bad.status_code == 422, bad.text
+    assert bad.json()["error"]["field"] == "channels" and bad.json()["error"]["message"] == (
+        "unknown channel(s) torque; this dataset has: u, y"
+    )
