@@ -59,8 +59,9 @@ StopKind = Literal["operator", "emergency", "cancel", "unattended", "shutdown"]
 #: Kept for callers that name the old type.
 LiveStatus = EndStatus
 
-#: Share of the dyno's current (the lower of its clamp and its ``dyno_current`` trip) that a throttle
-#: held in n/α may load it with in steady state; the rest is the speed loop's ripple and overshoot.
+#: Share of the dyno's current (the lower of its clamp and its ``dyno_current`` trip) that a held
+#: demand (a throttle in n/α, a load or engine torque set-point) may load it with in steady state;
+#: the rest is the loops' ripple and overshoot.
 THROTTLE_CURRENT_SHARE = 0.98
 
 _STOP_STATUS: dict[str, EndStatus] = {
@@ -299,7 +300,8 @@ class LiveSession:
         """Each numeric command's allowed range at the present operating point.
 
         The load torque is bounded by the dyno's envelope at the present speed: the
-        current limit, and the bus voltage that must also drive the back-emf.  The
+        current (:data:`THROTTLE_CURRENT_SHARE` of :meth:`dyno_current_bound_a`), and the bus
+        voltage that must also drive the back-emf.  The
         throttle as :meth:`throttle_range` says, the speed setpoint by the
         overspeed trip, the engine torque set-point (with engine control) by the
         engine's steady-state envelope there and by the dyno's load envelope (in n/T the dyno
@@ -307,7 +309,8 @@ class LiveSession:
         """
         d = self.bench.params.dyno
         w = abs(float(self.bench.state[L.S_SPEED_RAD_S]))
-        torque_i = d.torque_constant_nm_per_a * d.current_limit_a
+        # not the clamp itself: 94.5 Nm (the 450 A clamp) was offered and sat above the 449 A trip
+        torque_i = d.torque_constant_nm_per_a * THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a()
         # |V| = |Ke w + R i| <= Vbus: braking (i < 0) can reach Vbus + Ke w over R, motoring only Vbus - Ke w
         brake = d.torque_constant_nm_per_a * (d.bus_voltage_v + d.back_emf_constant_v_per_rad_s * w) / d.armature_resistance_ohm
         motor = (
@@ -330,6 +333,14 @@ class LiveSession:
             out["engine_torque_nm"] = (max(lo, load_lo), max(max(lo, load_lo), min(hi, load_hi)))
         return out
 
+    def dyno_current_bound_a(self) -> float:
+        """The dyno current a held demand must stay under [A]: the lower of the clamp and the ``dyno_current`` trip."""
+        current_a = self.bench.params.dyno.current_limit_a
+        spec = self.monitor.limits.get("dyno_current")
+        if spec is not None and spec.reaction != "warn":
+            current_a = min(current_a, spec.trip)
+        return current_a
+
     def throttle_range(self, dyno_mode: str, speed_rpm: float) -> tuple[float, float]:
         """The throttle's allowed range [deg] with the dyno in ``dyno_mode`` at ``speed_rpm``.
 
@@ -344,10 +355,7 @@ class LiveSession:
         if dyno_mode != "speed":
             return 0.0, max_deg
         d = self.bench.params.dyno
-        current_a = d.current_limit_a
-        spec = self.monitor.limits.get("dyno_current")
-        if spec is not None and spec.reaction != "warn":
-            current_a = min(current_a, spec.trip)
+        current_a = self.dyno_current_bound_a()
         # braking, |V| = |Ke w - R |i|| <= Vbus also bounds the current (far above the clamp at these speeds)
         brake_a = (d.bus_voltage_v + d.back_emf_constant_v_per_rad_s * abs(speed_rpm) / RAD_S_TO_RPM) / d.armature_resistance_ohm
         absorb_nm = d.torque_constant_nm_per_a * min(THROTTLE_CURRENT_SHARE * current_a, brake_a)

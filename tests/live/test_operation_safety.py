@@ -272,3 +272,24 @@ def test_an_underspeed_alarm_that_cannot_apply_in_the_safe_state_clears_when_it_
     assert s.tail_done
     assert warning.cleared_time_s == pytest.approx(safe_from, abs=1e-9)  # oracle: the first sample of the safe state
     assert [a.limit for a in s.alarms if a.cleared_time_s is None] == ["emergency_stop"]
+
+
+def test_the_load_offered_held_against_the_engine_does_not_trip_the_dyno_current() -> None:
+    """Found in review: the offered load maximum was the clamp's 94.5 Nm (450 A), above the 449 A trip."""
+    s = LiveSession.start(
+        LiveConfig(max_duration_s=60.0, initial={"speed_rpm": 2000.0, "throttle_deg": 5.0}, dyno={"setpoint_rpm": 2000.0})
+    )
+    s.advance(200)
+    s.command(throttle_deg=s.allowed_ranges()["throttle_deg"][1])  # the engine at what the dyno absorbs at 2000 rpm
+    s.advance(3000)
+    hi = s.allowed_ranges()["load_torque_nm"][1]
+    kt = s.bench.params.dyno.torque_constant_nm_per_a
+    assert hi == pytest.approx(kt * 0.98 * 449.0)  # oracle: 98 % of the dyno_current trip, below the 450 A clamp
+    s.command(dyno_mode="torque", load_torque_nm=hi)  # T/α: the dyno holds the offered maximum against the engine
+    s.advance(5000)  # five times the trip's delay
+    assert s.state == "running", s.safe_detail
+    held = s.rows()[-4000:]
+    assert np.abs(held[:, L.O_CURRENT]).max() < 449.0  # the trip level, never reached
+    with pytest.raises(ConfigError) as info:
+        s.command(load_torque_nm=kt * 450.0)  # the clamp's torque is no longer offered
+    assert info.value.field == "load_torque_nm"

@@ -127,8 +127,10 @@ def test_load_range_is_the_dyno_envelope_at_the_present_speed(client: TestClient
     hdr = {"X-Lease-Token": client.post(f"/api/runs/{rid}/lease").json()["token"]}
     state = client.get(f"/api/runs/{rid}/live").json()
     lo, hi = state["ranges"]["load_torque_nm"]["min"], state["ranges"]["load_torque_nm"]["max"]
-    assert hi == pytest.approx(94.5)  # Kt x current limit = 0.21 x 450 (the voltage allows more braking)
-    assert -94.5 <= lo < 0.0
+    # Kt x 98 % of the lower of the 450 A clamp and the 449 A dyno_current trip = 0.21 x 0.98 x 449
+    # (the voltage allows more braking); the clamp's own 94.5 Nm sat above the trip
+    assert hi == pytest.approx(0.21 * 0.98 * 449.0)
+    assert -hi <= lo < 0.0
     # in n/α the throttle's range is what the dyno holding 2500 rpm absorbs, short of the plate's 74 deg of travel
     thr = state["ranges"]["throttle_deg"]
     assert thr["min"] == 0.0 and 10.0 < thr["max"] < 74.0, thr
