@@ -15,6 +15,7 @@ from server.settings import Settings
 from server.testing import start_server, stop_server
 from server.users import Identity
 from tests.web.conftest import PageErrors, _guarded_page
+from tests.web.test_pages import assert_header_fits
 
 PASSWORD = "correct-horse-42"
 TIMEOUT_MS = 45_000  # a wait, not a timing: a loaded 2-core machine (load 25 in one CI run) needed more than 20 s to load a page
@@ -177,6 +178,11 @@ def test_every_page_works_under_the_csp(pages, screenshots) -> None:  # type: ig
     """The dashboard with the real CSP: every page renders, no CSP violation or other console error (checked by the fixture)."""
     page = pages[0][0]
     log_in(page, "admin1")
+    # the widest header (an admin's nav, the user's name, role and Log out, the version) keeps to one line at 1280;
+    # the version is read at page load (it is not filled in after a login on the same page load)
+    page.reload()
+    wait_js(page, "document.getElementById('server-version').textContent !== '' && document.getElementById('user-name')")
+    assert_header_fits(page, 1280)
     for route, ready in (
         ("bench", "window.stats && window.stats.chartsReady"),
         ("history", "window.historyView && window.historyView.loaded"),

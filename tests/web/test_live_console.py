@@ -4,6 +4,7 @@ page, and the status bar in view (real server, headless Chromium, failing on con
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 
 import httpx
@@ -11,7 +12,16 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.web.conftest import _checked_page
-from tests.web.test_pages import TIMEOUT_MS, shot, start_live_session, wait_run_done
+from tests.web.test_pages import (
+    TIMEOUT_MS,
+    assert_header_fits,
+    assert_no_sideways_scroll,
+    assert_options_fit,
+    overlap,
+    shot,
+    start_live_session,
+    wait_run_done,
+)
 
 #: The watchdog of the short-watchdog server [s] and its lease [s].
 WATCHDOG_S, LEASE_S = 3.0, 1.0
@@ -102,3 +112,40 @@ def test_history_and_back_longer_than_the_watchdog_then_estop_from_history(brows
         page.context.close()
         run = wait_run_done(base, rid, timeout_s=WATCHDOG_S + 10)
         assert run["status"] == "e_stopped" and "no client held the control lease" in run["reason"], run["reason"]
+
+
+#: JS: each strip chart's title, legend, axis titles and its own box (bounding boxes), and its legend's entries.
+_CHART_PARTS = """() => [...document.querySelectorAll("#chart-grid .chart")].map(c => {
+  const box = (q) => { const e = c.querySelector(q); if (!e) return null;
+    const b = e.getBoundingClientRect(); return {x: b.x, y: b.y, width: b.width, height: b.height, text: e.textContent}; };
+  return {id: c.id, chart: box(".main-svg"), title: box(".gtitle"), legend: box(".legend"), xtitle: box(".xtitle"),
+          ytitle: box(".ytitle"), entries: c.querySelectorAll(".legend .traces").length};
+})"""
+
+
+@pytest.mark.parametrize("size", [(1280, 800), (1920, 1080)])
+def test_the_console_fits_its_window_nothing_cut_nothing_overlapping(browser, server, screenshots, size):
+    for page, _ in _checked_page(browser, server, *size):
+        start_live_session(page, realtime_factor=2)
+        # the header keeps to one line: the nav and the user and version text side by side, the version unwrapped
+        assert_header_fits(page, size[0])
+        expect(page.locator("#server-version")).to_have_text(re.compile(r"^v\d+\.\d+\.\d+"))
+        assert_no_sideways_scroll(page, "#statusbar")
+        page.click("#live-limits summary")  # the live limits' table, open
+        assert_no_sideways_scroll(page, "#live-limits, .limits-tbl")
+        # the session set-up (shown again after Stop) and every select of the console show their options uncut
+        page.click("#live-stop")
+        page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
+        expect(page.locator("#session-setup")).to_have_attribute("open", "")
+        assert_options_fit(page, ".panel.controls select, .charts-panel select:not(.tile-pick)")
+        assert_no_sideways_scroll(page, "#alarm-list, .panel.controls")
+        # every strip chart keeps its title, its axis titles with units and its legend, the legend clear of the title
+        parts = page.evaluate(_CHART_PARTS)
+        assert len(parts) == 6, parts
+        for p in parts:
+            assert p["title"] and p["title"]["text"] and p["legend"] and p["entries"] >= 1, p
+            assert "[s]" in p["xtitle"]["text"] and "[" in p["ytitle"]["text"], p
+            assert not overlap(p["title"], p["legend"]), p
+            c, lg = p["chart"], p["legend"]
+            assert c["x"] <= lg["x"] and lg["x"] + lg["width"] <= c["x"] + c["width"] + 0.5 and lg["y"] >= c["y"], p
+        shot(page, screenshots, f"bench-layout-{size[0]}")

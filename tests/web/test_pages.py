@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import httpx
@@ -14,6 +15,58 @@ TIMEOUT_MS = 45_000  # a wait, not a timing: a loaded 2-core machine (load 25 in
 def shot(page, screenshots, name: str) -> None:
     # the bench console is laid out to fit the viewport (sticky status bar); other pages scroll
     page.screenshot(path=str(screenshots / f"{name}.png"), full_page=not name.startswith("bench"))
+
+
+#: JS: the visible elements matching a selector whose content is wider than their box (they scroll or clip sideways).
+_TOO_WIDE = """sel => [...document.querySelectorAll(sel)].filter(e => e.getClientRects().length && e.scrollWidth > e.clientWidth)
+    .map(e => `${e.id || e.getAttribute('name') || e.className || e.tagName}: scrollWidth ${e.scrollWidth} > clientWidth ${e.clientWidth}`)"""
+#: JS: the options of the visible selects matching a selector whose text is wider than the select shows
+#: (its width less the padding and the drop-down arrow, ARROW_PX), measured in the select's font.
+_CUT_OPTIONS = """([sel, arrowPx]) => {
+  const ctx = document.createElement("canvas").getContext("2d");
+  return [...document.querySelectorAll(sel)].filter(s => s.getClientRects().length).flatMap(s => {
+    const cs = getComputedStyle(s);
+    ctx.font = `${cs.fontWeight} ${cs.fontSize} ${cs.fontFamily}`;
+    const room = s.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight) - arrowPx;
+    return [...s.options].map(o => [o.text, ctx.measureText(o.text).width]).filter(([, w]) => w > room)
+      .map(([t, w]) => `${s.id || s.name}: "${t}" is ${w.toFixed(0)} px, the select shows ${room.toFixed(0)} px`);
+  });
+}"""
+#: Room a select's drop-down arrow takes in Chromium [px]: an allowance, not a measured width.
+ARROW_PX = 20
+
+
+def assert_no_sideways_scroll(page, selector: str) -> None:
+    """Every visible element matching ``selector`` (at least one) fits its content without scrolling sideways."""
+    assert page.locator(selector).count(), f"nothing matches {selector}"
+    too_wide = page.evaluate(_TOO_WIDE, selector)
+    assert not too_wide, too_wide
+
+
+def assert_options_fit(page, selector: str) -> None:
+    """Every option of every visible select matching ``selector`` (at least one) is shown uncut when chosen."""
+    assert page.locator(selector).count(), f"nothing matches {selector}"
+    cut = page.evaluate(_CUT_OPTIONS, [selector, ARROW_PX])
+    assert not cut, cut
+
+
+def overlap(a: dict, b: dict) -> bool:
+    """Whether two bounding boxes (x, y, width, height) share any area."""
+    return (
+        a["x"] < b["x"] + b["width"]
+        and b["x"] < a["x"] + a["width"]
+        and a["y"] < b["y"] + b["height"]
+        and b["y"] < a["y"] + a["height"]
+    )
+
+
+def assert_header_fits(page, width_px: int) -> None:
+    """The header's nav and its right-hand part (user, version) lie side by side in the window, the version on one line."""
+    nav, right, version = (page.locator(q).bounding_box() for q in ("nav", ".top-right", "#server-version"))
+    assert nav and right and version
+    assert not overlap(nav, right) and right["x"] + right["width"] <= width_px, (nav, right)
+    assert version["height"] <= 1.5 * 11, version  # one line of its 11 px font
+    assert_no_sideways_scroll(page, ".topbar, .top-right")
 
 
 def wait_run_done(base_url: str, run_id: str, timeout_s: float = 30.0) -> dict:
@@ -53,6 +106,8 @@ def test_every_page_renders(page_and_errors, wide_page, screenshots):
                 page.wait_for_function(f"window.kindView && window.kindView.page === {route!r}", timeout=TIMEOUT_MS)
             elif route == "history":
                 page.wait_for_function("window.historyView && window.historyView.loaded", timeout=TIMEOUT_MS)
+            if route in ("bench", "identify", "validate", "cruise"):
+                assert_no_sideways_scroll(page, "#main .unit-suffix")  # a unit beside its input is never cut
             shot(page, screenshots, f"{route.replace('/', '-')}-{suffix}")
     page = page_and_errors[0]
     # a kind the server does not offer shows the notice instead of a Run button
@@ -125,6 +180,13 @@ def test_trip_alarm_list_coast_down_acknowledge_and_reset(page_and_errors, wide_
         expect(page.locator("#throttle-input")).to_be_disabled()  # no commands in the safe state
         # the coast-down keeps recording: the speed falls below the trip level while still in the safe state
         page.wait_for_function("window.stats.speed !== null && window.stats.speed < 2000", timeout=TIMEOUT_MS)
+        assert_no_sideways_scroll(page, "#alarm-list")  # the alarm list wraps its cells, at 1280 too
+        # acknowledged by whom at what time of day (the full timestamp is the cell's title): still no sideways scrolling
+        page.click("#alarm-ack")
+        ack = page.locator("#alarm-list tbody tr").first.locator("td").last
+        expect(ack).to_have_text(re.compile(r"^local \d\d:\d\d:\d\d$"))
+        expect(ack).to_have_attribute("title", re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d"))
+        assert_no_sideways_scroll(page, "#alarm-list")
         shot(page, screenshots, f"bench-alarms-{suffix}")
         page.click("#live-reset")  # enabled once the coast-down tail is recorded (10 s at 4x: 2.5 s)
         page.wait_for_function("window.stats.state === 'running'", timeout=TIMEOUT_MS)
@@ -132,6 +194,7 @@ def test_trip_alarm_list_coast_down_acknowledge_and_reset(page_and_errors, wide_
         expect(page.locator("#mode-select")).to_have_value("speed")
         expect(page.locator("#throttle-input")).to_have_value("0")
         expect(page.locator("#alarm-list tbody tr.unacked")).to_have_count(0)
+        assert_no_sideways_scroll(page, "#alarm-list")
         expect(page.locator("#banner")).to_be_hidden()
         expect(page.locator("#throttle-input")).to_be_enabled()
         # near the 1000 rpm safe speed 6 deg would be more torque than the dyno's 450 A can absorb (a dyno_current trip)

@@ -4,9 +4,11 @@ headless Chromium, failing on console errors); screenshots at 1280 and 1920."""
 
 from __future__ import annotations
 
+import re
+
 from playwright.sync_api import expect
 
-from tests.web.test_pages import TIMEOUT_MS, shot
+from tests.web.test_pages import TIMEOUT_MS, assert_no_sideways_scroll, assert_options_fit, shot
 
 
 def test_build_a_sequence_run_it_live_and_see_the_stationary_points(page_and_errors, wide_page, screenshots):
@@ -15,6 +17,11 @@ def test_build_a_sequence_run_it_live_and_see_the_stationary_points(page_and_err
         page.wait_for_function("window.sequenceView && window.sequenceView.previewPoints > 5", timeout=TIMEOUT_MS)
         rows = page.locator("#seq-table tbody tr")
         expect(rows).to_have_count(5)  # the speed-sweep preset
+        # the table fits the page (its cells shrink, headers wrap): no sideways scrolling, every value and mode uncut
+        assert_no_sideways_scroll(page, "#seq-table-box, #seq-table input")
+        assert_options_fit(page, "#seq-table select")
+        headers = page.locator("#seq-table thead th").all_inner_texts()
+        assert all(re.search(r"\[[^\]]+\]$", h) for h in headers[4:-1]), headers  # units in the headers
         page.click("#seq-add")
         expect(rows).to_have_count(6)
         rows.nth(5).get_by_title("remove").click()

@@ -169,9 +169,30 @@ def test_validation_rmse_table(page_and_errors, screenshots):
     expect(page.locator("#rmse-table tr[data-seq='user'][data-method='hw'] .paper-test")).to_have_text("not in the paper")
     assert n_traces(page, "plot-seq-60_74_nm") == 4 and n_traces(page, "plot-seq-user") == 4
     assert page.evaluate("document.getElementById('plot-seq-user').data[1].x.length") > 100
+    assert_tiles_fit(page)
     shot(page, screenshots, "validate-results-1280")
     page.set_viewport_size({"width": 1920, "height": 1080})
+    assert_tiles_fit(page)
     shot(page, screenshots, "validate-results-1920")
+
+
+#: JS: the study tiles whose value wraps (its box is taller than one line of its font), whose value and unit
+#: overlap, or whose content is wider than the tile.
+_BAD_TILES = """() => [...document.querySelectorAll(".study-tiles .tile")].flatMap(t => {
+  const [k, v, u] = [".tile-k", ".tile-v", ".tile-u"].map(q => t.querySelector(q));
+  const [bv, bu] = [v.getBoundingClientRect(), u.getBoundingClientRect()];
+  const apart = !u.textContent || bv.right <= bu.left || bu.right <= bv.left || bv.bottom <= bu.top || bu.bottom <= bv.top;
+  const oneLine = bv.height <= 1.5 * parseFloat(getComputedStyle(v).fontSize);
+  return oneLine && apart && t.scrollWidth <= t.clientWidth ? [] :
+    [`${k.textContent}: "${v.textContent}" ${bv.width.toFixed(0)}x${bv.height.toFixed(0)} px, "${u.textContent}" ${bu.width.toFixed(0)}x${bu.height.toFixed(0)} px, tile ${t.clientWidth} px`];
+})"""
+
+
+def assert_tiles_fit(page) -> None:
+    """Every study tile shows its value on one line, clear of its unit, inside the tile."""
+    assert page.locator(".study-tiles .tile").count()
+    bad = page.evaluate(_BAD_TILES)
+    assert not bad, bad
 
 
 def _post_run(page, doc: dict) -> str:

@@ -132,7 +132,10 @@ window.addEventListener("DOMContentLoaded", async () => {
   }
   try {
     const meta = await api.meta();
-    $("#server-version").textContent = `v${meta.version} · ${meta.code_version}`;
+    // the code version begins with the release ("0.1.0+55ad479-dirty"): shown once, so the header keeps to one line
+    const version = $("#server-version");
+    version.textContent = `v${meta.code_version}`;
+    version.title = `EngineBench ${meta.version}, code ${meta.code_version}`;
   } catch {
     /* shown by the health indicator */
   }

@@ -1,6 +1,20 @@
 // Bench: the live console (session, e-stop, dyno, throttle, strip charts) and the batch bench-run form.
 import { api, openStream, ApiError } from "./api.js";
-import { el, $, fmt, buildForm, field, fieldValue, validateField, setFieldError, humanize, nest, toast } from "./ui.js";
+import {
+  el,
+  $,
+  fmt,
+  fmtClock,
+  fmtDate,
+  buildForm,
+  field,
+  fieldValue,
+  validateField,
+  setFieldError,
+  humanize,
+  nest,
+  toast,
+} from "./ui.js";
 import { loadPlotly, units } from "./charts.js";
 import { LiveBuffer } from "./livebuffer.js";
 import { LiveChart } from "./livechart.js";
@@ -117,6 +131,7 @@ function renderLive(root) {
       path: "dyno.mode",
       label: "Start mode",
       type: "select",
+      wide: true,
       value: "speed",
       help: "what the dyno does from the first sample; never taken from an earlier session",
       options: [
@@ -215,7 +230,7 @@ function renderLive(root) {
         ["fixed_pid", "Speed: fixed PID"],
         ["gain_scheduled", "Speed: gain-scheduled PID"],
         ["gain_scheduled_dob", "Speed: GS PID + DOB"],
-        ["tuned", "Speed: GS PID with the tuner's saved gains"],
+        ["tuned", "Speed: GS PID, the tuner's saved gains"],
       ],
     }),
     mode: field({
@@ -328,7 +343,7 @@ function renderLive(root) {
     el("h2", { text: "Alarms" }),
     el(
       "table",
-      { class: "alarm-tbl" },
+      { class: "alarm-tbl wrap-cells", id: "alarm-tbl" },
       el(
         "thead",
         {},
@@ -962,7 +977,10 @@ function renderLive(root) {
             el("td", { text: `${x.limit_value} ${x.unit}` }),
             el("td", { text: x.reaction }),
             el("td", { text: x.cleared_time_s === null ? "active" : fmt(x.cleared_time_s, 3) }),
-            el("td", { text: x.acknowledged_by ? `${x.acknowledged_by} ${x.acknowledged_at}` : "—" }),
+            el("td", {
+              text: x.acknowledged_by ? `${x.acknowledged_by} ${fmtClock(x.acknowledged_at)}` : "—",
+              title: x.acknowledged_at ?? undefined, // the full timestamp
+            }),
           ),
         ),
     );

@@ -653,7 +653,6 @@ export async function renderKind(root, page, query = new URLSearchParams()) {
   });
   const previewSoon = debounce(() => drawPreview(), 150);
   form = buildForm(await withSchema(p.kind, p.specs(f)), { onChange: () => previewSoon() });
-  for (const w of form.fields) if (w._spec.wide) w.classList.add("wide");
   const msg = el("div", { class: "form-error", role: "alert" });
   const runBtn = available ? el("button", { class: "btn primary", type: "submit", id: "kind-run", text: `Run ${p.kind}` }) : null;
   const action = available

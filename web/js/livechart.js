@@ -5,6 +5,10 @@ import { loadPlotly, baseLayout, plotConfig, niceName, COLORS } from "./charts.j
 
 /** Most points a trace is drawn with (min/max pairs), whatever the window's length. */
 export const MAX_POINTS_PER_TRACE = 1600;
+/** Least room between the title and a legend beside it [px]; the top margin a legend row of its own adds [px]
+ *  (the title is pinned 4 px from the top and is 15 px tall, a legend row with its padding about 29 px). */
+const LEGEND_GAP_PX = 16,
+  LEGEND_ROW_PX = 20;
 
 const QUANTITY = {
   rpm: "speed",
@@ -45,6 +49,7 @@ export class LiveChart {
     this.onYLock = onYLock;
     this.placeholder = placeholder;
     this.xRange = null; // a zoomed (paused) x range, or null: follow the newest samples
+    this.legendRow = false; // the legend has a row of its own under the title (beside it, it would overlap it)
     this.ready = false;
     this.drawn = 0; // points per trace drawn last
     this.samples = 0; // samples in the window drawn last
@@ -71,6 +76,13 @@ export class LiveChart {
   _layout(xRange, hasData) {
     const { title, yTitle } = chartLabels(this.channels, this.unitOf);
     const layout = baseLayout({ title, yTitle, uirevision: "keep" }); // keeps the legend's hidden traces
+    // the title is pinned to the top (not at a fraction of the chart's height, which varies with the window);
+    // the legend sits on the plot's top edge: right-aligned beside the title, or left-aligned in a row below it
+    layout.title = { ...layout.title, y: 1, yref: "container", yanchor: "top", pad: { t: 4 } };
+    layout.legend = this.legendRow
+      ? { ...layout.legend, x: 0, xanchor: "left", y: 1, yanchor: "bottom" }
+      : { ...layout.legend, x: 1, xanchor: "right", y: 1, yanchor: "bottom" };
+    if (this.legendRow) layout.margin = { ...layout.margin, t: layout.margin.t + LEGEND_ROW_PX };
     // the axes are the page's (window, linked zoom, lock): a new axis uirevision per draw makes plotly take them
     this.rev = (this.rev || 0) + 1;
     layout.xaxis = { ...layout.xaxis, autorange: false, range: xRange || [0, 1], uirevision: this.rev };
@@ -136,11 +148,32 @@ export class LiveChart {
       if (flat) layout.yaxis = { ...layout.yaxis, autorange: false, range: flat };
     }
     this._programmatic = true;
-    window.Plotly.react(this.container, traces, layout, plotConfig).finally(() => {
-      this._programmatic = false;
-    });
+    window.Plotly.react(this.container, traces, layout, plotConfig)
+      .then(() => this._placeLegend(layout.margin.r))
+      .finally(() => {
+        this._programmatic = false;
+      })
+      .then((moved) => {
+        if (moved) {
+          this._key = null;
+          this.render(buffer, windowS);
+        }
+      });
     this.drawn = x.length;
     return x.length;
+  }
+
+  /** Whether the legend moved (beside the title or in a row of its own) after the draw just made.
+   *  Its width is the same in both places, so the choice does not flip back on the next draw. */
+  _placeLegend(marginRightPx) {
+    const title = this.container.querySelector(".gtitle"),
+      legend = this.container.querySelector(".legend");
+    if (!title || !legend) return false;
+    const plotRight = this.container.getBoundingClientRect().right - marginRightPx;
+    const row = title.getBoundingClientRect().right + LEGEND_GAP_PX + legend.getBoundingClientRect().width > plotRight;
+    if (row === this.legendRow) return false;
+    this.legendRow = row;
+    return true;
   }
 
   purge() {

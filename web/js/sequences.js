@@ -124,7 +124,6 @@ export async function renderSequences(root) {
             type: "number",
             step: "any",
             value: s[key] ?? "",
-            style: "width: 78px",
             name: `${key}-${i}`,
             "aria-label": `step ${i + 1} ${key} [${unit}]`,
           });
@@ -146,7 +145,6 @@ export async function renderSequences(root) {
           type: "text",
           value: s.label,
           maxlength: 100,
-          style: "width: 90px",
           name: `label-${i}`,
           "aria-label": `step ${i + 1} label`,
         });
@@ -172,9 +170,9 @@ export async function renderSequences(root) {
           "select",
           { name: `engine-mode-${i}`, "aria-label": `step ${i + 1} engine mode` },
           [
-            ["throttle", "throttle position"],
-            ["torque", "torque control"],
-            ["speed", "speed control"],
+            ["throttle", "throttle"],
+            ["torque", "torque"],
+            ["speed", "speed"],
           ].map(([v, t]) => el("option", { value: v, text: t, selected: v === engineMode })),
         );
         const pair = MODE_PAIRS[`${s.dyno_mode}/${engineMode}`];
@@ -205,7 +203,7 @@ export async function renderSequences(root) {
           ...cells,
           el(
             "td",
-            {},
+            { class: "seq-moves" },
             btn("↑", "move up", () => move(i, -1), i === 0),
             btn("↓", "move down", () => move(i, 1), i === view.steps.length - 1),
             btn(
@@ -352,13 +350,13 @@ export async function renderSequences(root) {
     el(
       "section",
       { class: "panel" },
-      el("div", { class: "btn-row" }, el("span", { class: "small", text: "Name" }), name, saveBtn, saved, addBtn),
+      el("div", { class: "btn-row seq-tools" }, el("span", { class: "small", text: "Name" }), name, saveBtn, saved, addBtn),
       el(
         "div",
-        { class: "scroll" },
+        { class: "scroll", id: "seq-table-box" },
         el(
           "table",
-          { class: "alarm-tbl", id: "seq-table" },
+          { class: "alarm-tbl seq-tbl", id: "seq-table" },
           el(
             "thead",
             {},
@@ -380,7 +378,7 @@ export async function renderSequences(root) {
       msg,
       el(
         "div",
-        { class: "btn-row" },
+        { class: "btn-row seq-tools" },
         runLive,
         el("span", { class: "small", text: "at" }),
         rtf,

@@ -39,6 +39,14 @@ export function fmtSig(v, digits = 3) {
   return v.toFixed(Math.max(0, decimals));
 }
 
+/** The local time of day of an ISO timestamp ("14:03:27"), for dense tables; text that is no timestamp is returned as it is. */
+export function fmtClock(iso) {
+  if (!iso) return "—";
+  const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : iso + "Z");
+  if (Number.isNaN(d.getTime())) return iso;
+  return d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit", second: "2-digit", hour12: false });
+}
+
 export function fmtDate(iso) {
   if (!iso) return "—";
   const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : iso + "Z");
@@ -144,7 +152,7 @@ export function field(spec) {
   if (spec.title) input.title = spec.title;
   const wrap = el(
     "div",
-    { class: "field", dataset: { field: spec.path } },
+    { class: spec.wide ? "field wide" : "field", dataset: { field: spec.path } }, // wide: the whole row of its grid
     label,
     el("div", { class: "input-row" }, input, spec.unit ? el("span", { class: "unit-suffix", text: spec.unit }) : null),
     spec.help ? el("div", { class: "help", text: spec.help }) : null,
