@@ -20,6 +20,7 @@ from typing import Any, get_args
 import httpx
 import pytest
 from sqlmodel import Session, create_engine
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from engine_core import RUN_KINDS
@@ -99,6 +100,37 @@ def test_stop_estop_release_pause_resume_repeat_with_2xx_and_the_same_state(http
     assert http.delete(f"{live}/lease", headers=hdr).status_code == 204  # the lease ended with the session
 
 
+def test_release_and_cancel_repeat_with_2xx_renewal_needs_no_takeover_and_resume_needs_a_sequence(http: httpx.Client) -> None:
+    rid, hdr = _live(http, LIVE)
+    live = f"/api/runs/{rid}"
+    for _ in range(2):  # the holder renews with its own token: no takeover, the same token
+        r = http.post(f"{live}/lease", headers=hdr)
+        assert r.status_code == 200 and r.json()["token"] == hdr["X-Lease-Token"], r.text
+    # a held lease is taken without its token only with takeover, whoever asks (the token says who holds it)
+    err = _error(http.post(f"{live}/lease"), 409)
+    assert err["field"] == "X-Lease-Token" and "takeover=true" in err["message"]
+    assert _error(http.delete(f"{live}/lease"), 409)["field"] == "X-Lease-Token"  # held: a release needs its token
+    for action in ("pause", "resume"):  # both refuse a session without a sequence, naming why
+        err = _error(http.post(f"{live}/{action}", headers=hdr), 409)
+        assert err["field"] == "sequence" and "runs no sequence" in err["message"], (action, err)
+    assert http.delete(f"{live}/lease", headers=hdr).status_code == 204
+    assert http.delete(f"{live}/lease").status_code == 204  # no lease held: without a token the same 204
+    r = http.post(f"{live}/cancel")
+    assert r.status_code == 202 and r.json() == {"id": rid, "status": "cancelling"}, r.text
+    assert wait_terminal(http, rid)["status"] == "cancelled"
+    for _ in range(2):  # cancelled already: the same answer, as a repeated stop or e-stop gives its final status
+        r = http.post(f"{live}/cancel")
+        assert r.status_code == 202 and r.json() == {"id": rid, "status": "cancelled"}, r.text
+    assert http.delete(f"{live}/lease").status_code == 204  # the lease ended with the session
+    paths = http.get("/openapi.json").json()["paths"]
+    for path, method, words in (
+        ("/api/runs/{run_id}/resume", "post", "409 naming ``sequence``"),
+        ("/api/runs/{run_id}/cancel", "post", "idempotent"),
+        ("/api/runs/{run_id}/lease", "delete", "idempotent"),
+    ):
+        assert words in paths[path][method]["description"], (path, paths[path][method].get("description"))
+
+
 def test_pause_of_a_session_without_a_sequence_is_a_409_naming_why(http: httpx.Client) -> None:
     rid, hdr = _live(http, LIVE)
     err = _error(http.post(f"/api/runs/{rid}/pause", headers=hdr), 409)
@@ -156,6 +188,29 @@ def test_an_unknown_query_parameter_is_a_422_naming_it_and_the_allowed_ones(http
     assert _error(http.get("/api/models", params={"page": 2}), 422)["field"] == "page"
     assert _error(http.get("/api/health", params={"x": 1}), 422)["message"].endswith("takes: none")
     assert http.get(f"/api/runs/{rid}/signals", params={"t0": 0, "max_points": 10}).status_code == 200
+
+
+def test_the_stream_refuses_an_unknown_query_parameter_as_it_refuses_an_unknown_channel(
+    http: httpx.Client, server: tuple[str, Path]
+) -> None:
+    rid = _bench(http)
+    base = server[0].replace("http://", "ws://") + f"/api/runs/{rid}/stream"
+    closes = {}
+    for query, field in (("channel=speed_rpm", "channel"), ("channels=speed", "channels")):
+        with connect(f"{base}?{query}", open_timeout=10) as ws:
+            msg = json.loads(ws.recv(timeout=10))
+            assert msg["type"] == "error" and msg["error"]["status"] == 422 and msg["error"]["code"] == "invalid", msg
+            assert msg["error"]["field"] == field, msg
+            with pytest.raises(ConnectionClosed):
+                ws.recv(timeout=10)
+            closes[field] = (ws.close_code, ws.close_reason, msg["error"]["message"])
+    code, reason, message = closes["channel"]
+    assert (
+        code == closes["channels"][0] == 4422
+        and reason == message == "unknown query parameter 'channel'; this endpoint takes: channels"
+    )
+    with connect(f"{base}?channels=speed_rpm", open_timeout=10) as ws:  # the declared one is still taken
+        assert json.loads(ws.recv(timeout=10))["type"] == "hello"
 
 
 def test_run_kind_and_status_are_enums_in_the_openapi_schema(http: httpx.Client) -> None:
