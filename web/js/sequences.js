@@ -21,8 +21,6 @@ const COLS = [
   ["record_s", "Record last", "s", "record_s"],
 ];
 /** What the page calls each engine mode (the modes themselves are the schema's enum). */
-const ENGINE_MODE_LABELS = { throttle: "throttle position", torque: "torque control", speed: "speed control" };
-
 /** The bounds of every column and of the two mode selects, from the published step schema. */
 async function stepBounds() {
   const defs = await runSchemas();
@@ -153,7 +151,6 @@ export async function renderSequences(root) {
             value: s[key] ?? "",
             min: bounds.cols[key].min,
             max: bounds.cols[key].max,
-            style: "width: 78px",
             name: `${key}-${i}`,
             "aria-label": `step ${i + 1} ${key} [${unit}]`,
           });
@@ -175,7 +172,6 @@ export async function renderSequences(root) {
           type: "text",
           value: s.label,
           maxlength: 100,
-          style: "width: 90px",
           name: `label-${i}`,
           "aria-label": `step ${i + 1} label`,
         });
@@ -196,7 +192,7 @@ export async function renderSequences(root) {
         const engine = el(
           "select",
           { name: `engine-mode-${i}`, "aria-label": `step ${i + 1} engine mode` },
-          bounds.engineModes.map((v) => el("option", { value: v, text: ENGINE_MODE_LABELS[v] ?? v, selected: v === engineMode })),
+          bounds.engineModes.map((v) => el("option", { value: v, text: v, selected: v === engineMode })), // short: the column says "Engine mode"
         );
         const pair = MODE_PAIRS[`${s.dyno_mode}/${engineMode}`];
         engine.classList.toggle("cell-invalid", !pair);
@@ -226,7 +222,7 @@ export async function renderSequences(root) {
           ...cells,
           el(
             "td",
-            {},
+            { class: "seq-moves" },
             btn("↑", "move up", () => move(i, -1), i === 0),
             btn("↓", "move down", () => move(i, 1), i === view.steps.length - 1),
             btn(
@@ -373,13 +369,13 @@ export async function renderSequences(root) {
     el(
       "section",
       { class: "panel" },
-      el("div", { class: "btn-row" }, el("span", { class: "small", text: "Name" }), name, saveBtn, saved, addBtn),
+      el("div", { class: "btn-row seq-tools" }, el("span", { class: "small", text: "Name" }), name, saveBtn, saved, addBtn),
       el(
         "div",
-        { class: "scroll" },
+        { class: "scroll", id: "seq-table-box" },
         el(
           "table",
-          { class: "alarm-tbl", id: "seq-table" },
+          { class: "alarm-tbl seq-tbl", id: "seq-table" },
           el(
             "thead",
             {},
@@ -401,7 +397,7 @@ export async function renderSequences(root) {
       msg,
       el(
         "div",
-        { class: "btn-row" },
+        { class: "btn-row seq-tools" },
         runLive,
         el("span", { class: "small", text: "at" }),
         rtf,
