@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 import scipy.signal
-from id_records import chirp, prbs
 
 from engine_core.errors import DataError
 from engine_core.identification import StateSpaceModel, fit_percent, identify, model_from_dict
+from tests.identification.id_records import chirp, prbs
 
 TRUE_POLES = np.array([0.9 + 0.2j, 0.9 - 0.2j])
 

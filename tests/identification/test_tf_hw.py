@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 import scipy.signal
-from id_records import chirp, prbs
 
 from engine_core.identification import (
     HammersteinWienerModel,
@@ -16,6 +15,7 @@ from engine_core.identification import (
     identify,
     model_from_dict,
 )
+from tests.identification.id_records import chirp, prbs
 
 DT = 1e-3
 
