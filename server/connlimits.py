@@ -24,6 +24,7 @@ stream route holds a slot for as long as its socket is open).
 from __future__ import annotations
 
 import asyncio
+import json
 import threading
 from collections import Counter
 from collections.abc import AsyncIterator
@@ -34,15 +35,20 @@ from fastapi.exceptions import WebSocketException
 from starlette.requests import HTTPConnection
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
+from server.errors import error_body
+from server.hardening import SECURITY_HEADERS
 from server.principal import current_principal
 
-#: The answer to a request whose headers are over the bound (it is the last thing the connection sends).
-_HEADERS_TOO_LARGE = (
-    b"HTTP/1.1 431 Request Header Fields Too Large\r\n"
-    b"content-type: text/plain; charset=utf-8\r\n"
-    b"connection: close\r\n"
-    b"content-length: %d\r\n\r\n%s"
-)
+
+def _headers_too_large(max_header_bytes: int) -> bytes:
+    """The answer to a request whose headers are over the bound (the last thing its connection sends):
+    the one JSON error body and the security headers, as every other error."""
+    message = f"request line and headers exceed {max_header_bytes} bytes (max_header_bytes)"
+    body = json.dumps(error_body(431, "request_header_fields_too_large", message, "headers")).encode()
+    head = [b"HTTP/1.1 431 Request Header Fields Too Large", b"content-type: application/json", b"connection: close"]
+    head += [name + b": " + value for name, value in SECURITY_HEADERS]
+    head.append(b"content-length: %d" % len(body))
+    return b"\r\n".join(head) + b"\r\n\r\n" + body
 
 
 #: Bytes read and dropped after a 431 before the connection is closed regardless [bytes].
@@ -52,8 +58,7 @@ LINGER_BYTES = 1 << 16
 def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_header_bytes: int) -> type[HttpToolsProtocol]:
     """An :class:`HttpToolsProtocol` subclass enforcing the header and body limits (see the module docstring)."""
     incomplete: set[Any] = set()
-    reason = f"request line and headers exceed {max_header_bytes} bytes (max_header_bytes)".encode()
-    too_large = _HEADERS_TOO_LARGE % (len(reason), reason)
+    too_large = _headers_too_large(max_header_bytes)
 
     class LimitedHttpToolsProtocol(HttpToolsProtocol):
         _deadline: asyncio.TimerHandle | None = None
@@ -88,6 +93,13 @@ def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_head
             # still unfinished after this chunk: every byte counted belongs to the line and headers
             if self in incomplete and self._header_bytes > max_header_bytes:
                 self._refuse_headers()
+
+        def handle_websocket_upgrade(self) -> None:
+            # refused headers that asked for an upgrade: the parser still reports it, but there is no
+            # request to upgrade (uvicorn's handler then failed on the missing scope with a logged traceback)
+            if self._refused:
+                return
+            super().handle_websocket_upgrade()
 
         def _arm_body(self) -> None:
             self._disarm_body()

@@ -100,6 +100,8 @@ class OriginGuard:
     def _record(self, scope: Scope, source: str, reason: str) -> None:
         """Write the refusal's ``refused.origin`` row."""
         assert self.audit_db is not None
+        # the caller's path, escaped as its Origin is: a NUL, ESC or CR/LF in it reached the log raw
+        path = ascii(scope["path"])[1:-1][:200] if not scope["path"].isprintable() else scope["path"][:200]
         try:
             audit.record_named(
                 self.audit_db,
@@ -108,9 +110,9 @@ class OriginGuard:
                 "-",
                 source,
                 "refused.origin",
-                scope["path"][:200],
+                path,
                 method=scope.get("method", "GET") if scope["type"] == "http" else "WEBSOCKET",
-                path=scope["path"][:200],
+                path=path,
                 origin=ascii(_header(scope, b"origin") or "")[:200],  # the caller's text, escaped
                 field="Origin",
                 reason=reason[:300],

@@ -19,6 +19,7 @@ are admitted, and of 8 parallel uploads exactly those that find the user still u
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import func, text
@@ -84,11 +85,14 @@ def admit_run(session: Session, settings: Settings, username: str, *, live: bool
         _raise_live(settings, username, int(live_now))
 
 
-def _stored_in(session: Session, username: str) -> int:
-    runs = session.exec(select(func.coalesce(func.sum(RunRow.signals_bytes), 0)).where(RunRow.created_by == username)).one()
-    datasets = session.exec(
-        select(func.coalesce(func.sum(DatasetRow.stored_bytes), 0)).where(DatasetRow.created_by == username)
-    ).one()
+def _stored_in(session: Session, username: str, *, deleted_only: bool = False) -> int:
+    run_rows = RunRow.created_by == username
+    dataset_rows = DatasetRow.created_by == username
+    if deleted_only:
+        run_rows = run_rows & RunRow.deleted_at.is_not(None)  # type: ignore[union-attr]
+        dataset_rows = dataset_rows & DatasetRow.deleted_at.is_not(None)  # type: ignore[union-attr]
+    runs = session.exec(select(func.coalesce(func.sum(RunRow.signals_bytes), 0)).where(run_rows)).one()
+    datasets = session.exec(select(func.coalesce(func.sum(DatasetRow.stored_bytes), 0)).where(dataset_rows)).one()
     return int(runs) + int(datasets)
 
 
@@ -109,7 +113,7 @@ def admit_stored_bytes(session: Session, settings: Settings, username: str) -> N
     admitted one at a time, each seeing the bytes of those admitted before it.
     """
     lock_user_quota(session, username)
-    _raise_stored(settings, username, _stored_in(session, username))
+    _raise_stored(settings, username, _stored_in(session, username), lambda: _stored_in(session, username, deleted_only=True))
 
 
 def check_active_runs(db: Database, settings: Settings, username: str) -> None:
@@ -144,14 +148,21 @@ def _raise_live(settings: Settings, username: str, live: int) -> None:
 
 def check_stored_bytes(db: Database, settings: Settings, username: str) -> None:
     """429 when ``username``'s stored bytes have reached ``quota_stored_bytes``."""
-    _raise_stored(settings, username, stored_bytes(db, username))
+
+    def deleted() -> int:
+        with db.read() as s:
+            return _stored_in(s, username, deleted_only=True)
+
+    _raise_stored(settings, username, stored_bytes(db, username), deleted)
 
 
-def _raise_stored(settings: Settings, username: str, used: int) -> None:
+def _raise_stored(settings: Settings, username: str, used: int, deleted: Callable[[], int]) -> None:
     if used >= settings.quota_stored_bytes:
+        # deleted ones count until purged: their files stay for the retention period, or until an admin purges them
         raise TooManyRequests(
-            f"{username} stores {used} bytes of runs and datasets, the quota is {settings.quota_stored_bytes} "
-            "(quota_stored_bytes); delete some first",
+            f"{username} stores {used} bytes of runs and datasets ({deleted()} of them deleted, kept until the "
+            f"retention period ends or an admin purges them), the quota is {settings.quota_stored_bytes} "
+            "(quota_stored_bytes); delete runs or datasets and ask an admin to purge them",
             field="quota_stored_bytes",
             retry_after_s=settings.retry_after_s,
         )

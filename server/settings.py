@@ -186,7 +186,7 @@ class Settings(BaseSettings):
     quota_stored_bytes: int = Field(
         default=20_000_000_000,
         ge=0,
-        description="bytes of run signal files plus dataset files one user may keep (deleted ones do not count)",
+        description="bytes of run signal files plus dataset files one user may keep (deleted ones count until purged)",
     )
     max_connections: int = Field(
         default=2000, ge=10, le=1_000_000, description="open connections + tasks (uvicorn limit_concurrency)"

@@ -23,11 +23,16 @@ class Throttle:
         self.limit, self.window_s = limit, window_s
         self._attempts: dict[str, deque[float]] = defaultdict(deque)
         self._lock = threading.Lock()
+        self._swept = time.monotonic()
 
     def take(self, key: str) -> int:
         """Count one attempt for ``key`` and return 0, or, with ``limit`` attempts in the window, the wait [s]."""
         now = time.monotonic()
         with self._lock:
+            if now - self._swept > self.window_s:  # forget the keys whose attempts have all left the window
+                self._swept = now
+                for stale in [k for k, q in self._attempts.items() if not q or q[-1] < now - self.window_s]:
+                    del self._attempts[stale]
             q = self._attempts[key]
             while q and q[0] < now - self.window_s:
                 q.popleft()

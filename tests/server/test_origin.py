@@ -93,6 +93,10 @@ def test_a_cross_origin_refusal_is_audited(app_client: TestClient) -> None:
     # a request that passed the guard writes no such row
     assert app_client.post("/api/runs/abc/cancel", headers={"Origin": "http://testserver"}).status_code == 404
     assert len(_refusal_rows(app_client)) == 2
+    # the caller's path is stored escaped too (found in review: NUL, ESC and CR/LF reached the log and its CSV raw)
+    assert app_client.post("/api/%1b%5b31m%00%0d%0aX", headers={"Origin": "http://evil.example"}).status_code == 403
+    row = _refusal_rows(app_client)[0]
+    assert row["target"] == "/api/\\x1b[31m\\x00\\r\\nX" and row["detail"]["path"] == row["target"], row  # type: ignore[index]
 
 
 def test_audited_cross_origin_refusals_are_bounded_per_address_and_in_total(

@@ -8,6 +8,7 @@ runs the real CLI in a subprocess.  Each test checks behaviour (refused, closed,
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import socket
 import subprocess
@@ -196,7 +197,24 @@ def test_request_headers_are_bounded_by_max_header_bytes(tmp_path: Path) -> None
         assert ask(60).startswith(b"HTTP/1.1 200")  # 60 kB of headers: under the bound, served
         refused = ask(70)  # 70 kB, complete: refused whether it is measured whole or while it arrives
         assert refused.startswith(b"HTTP/1.1 431 "), refused[:200]
-        assert refused.endswith(f"request line and headers exceed {limit} bytes (max_header_bytes)".encode()), refused
+        head, _, body = refused.partition(b"\r\n\r\n")
+        assert b"content-type: application/json" in head and b"x-content-type-options: nosniff" in head, head
+        assert json.loads(body) == {  # the one error body, as every other error
+            "error": {
+                "status": 431,
+                "code": "request_header_fields_too_large",
+                "message": f"request line and headers exceed {limit} bytes (max_header_bytes)",
+                "field": "headers",
+            }
+        }
+        # a WebSocket upgrade over the bound in one packet: the same quiet 431, no upgrade attempted
+        # (found in review: uvicorn then tried the upgrade and logged a traceback for each such request)
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.sendall(
+                b"GET /api/runs/x/stream HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n" + pad * 70 + b"\r\n"
+            )
+            assert _read_all(s).startswith(b"HTTP/1.1 431 ")
         # unfinished headers: refused once they pass the bound, without waiting for the blank line
         with socket.create_connection(("127.0.0.1", port)) as s:
             s.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n" + pad * 70)
@@ -215,6 +233,8 @@ def test_request_headers_are_bounded_by_max_header_bytes(tmp_path: Path) -> None
         assert sent < 20_000_000, f"{sent} bytes of headers were read"
         print(f"header flood: the connection was closed after {sent} bytes sent (socket buffers included)")
         assert httpx.get(f"{base}/api/health", timeout=5).status_code == 200  # and the server still serves
+        log = (tmp_path / "serve.log").read_bytes()  # while it serves (its stop ends the workers with it)
+        assert b"Traceback" not in log and b"ERROR" not in log, log.decode(errors="replace")[-3000:]
 
 
 def _raw_stream(port: int, path: str) -> socket.socket:

@@ -12,6 +12,7 @@ import asyncio
 import io
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -26,6 +27,7 @@ from sqlmodel import select
 from server.app import create_app
 from server.audit import AuditRow
 from server.settings import Settings
+from server.throttle import Throttle
 from tests.server.auth_helpers import PASSWORD, Caller, add_users, login, token_caller
 from tests.server.conftest import TERMINAL, wait_for
 
@@ -505,7 +507,11 @@ def test_stored_bytes_per_user_are_capped_with_retry_after(quota_world: World) -
     for d in w.call("viewer1", "GET", "/api/datasets", params={"limit": 500}).json()["items"]:
         if d["created_by"] == "engineer1":
             assert w.call("engineer1", "DELETE", f"/api/datasets/{d['id']}").status_code == 204
-    assert w.upload("engineer1").status_code == 429  # upload, delete, repeat cannot fill the disk
+    again = w.upload("engineer1")
+    assert again.status_code == 429  # upload, delete, repeat cannot fill the disk
+    # ... and the refusal says so (found in review: it said "delete some first", which did not help)
+    message = again.json()["error"]["message"]
+    assert f"({stored} of them deleted, kept until the retention period ends or an admin purges them)" in message, message
     _purge_all(w)
     assert w.upload("engineer1").status_code == 201
 
@@ -528,3 +534,16 @@ def test_an_operator_may_end_anothers_live_session_but_not_relabel_or_delete_it(
         assert world.call("operator1", "POST", f"/api/runs/{rid}/cancel").status_code == 202
     finally:
         world.call("admin1", "POST", f"/api/runs/{rid}/cancel")
+
+
+def test_the_throttle_forgets_keys_whose_attempts_have_left_the_window() -> None:
+    """Found in review: a key stayed in memory for the life of the process, one per failing name and address."""
+    throttle = Throttle(limit=20, window_s=0.05)
+    for i in range(1000):
+        assert throttle.take(f"k{i}") == 0
+    time.sleep(0.1)  # every attempt has left the window
+    assert throttle.take("x") == 0
+    assert list(throttle._attempts) == ["x"]
+    for _ in range(19):
+        throttle.take("x")
+    assert throttle.take("x") > 0  # the limit still holds for a live key
