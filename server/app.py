@@ -13,6 +13,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from http import HTTPStatus
 from typing import Any
 
 import pydantic
@@ -186,6 +187,7 @@ _ERROR_STATUS = {
     "415": "The request body is not application/json",
     "429": "Over a quota or too many failed logins; retry after Retry-After seconds",
     "507": "The server's disk is full; nothing was stored",
+    "400": "The Host header is not one of allowed_hosts",
 }
 
 
@@ -216,9 +218,14 @@ def _document_errors(schema: dict[str, Any], permissions: dict[tuple[str, str], 
                 responses.setdefault("403", {})
                 if "requestBody" in op:
                     responses.setdefault("413", {})
+            responses.setdefault("400", {})  # every request passes the Host check ...
+            responses.setdefault("422", {})  # ... and the unknown-query-parameter check
             for status in list(responses):
                 if status in _ERROR_STATUS:
-                    responses[status] = {"description": _ERROR_STATUS[status], "content": body}
+                    # a route's own description (not FastAPI's default, the status phrase) says it better
+                    given = responses[status].get("description")
+                    own = given if given and given != HTTPStatus(int(status)).phrase else None
+                    responses[status] = {"description": own or _ERROR_STATUS[status], "content": body}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

@@ -40,7 +40,11 @@ def cookie_secure(request: Request) -> bool:
     return setting == "true" or (setting == "auto" and request.url.scheme == "https")
 
 
-@router.post("/auth/login", dependencies=[public()], responses={401: {}, 429: {}})
+@router.post(
+    "/auth/login",
+    dependencies=[public()],
+    responses={401: {"description": "Wrong user name or password (the message does not say which)"}, 429: {}},
+)
 async def login(body: I.LoginIn, request: Request, response: Response) -> I.Me:
     """Check the password and open a session (HttpOnly, SameSite=Strict cookie; CSRF token in the body)."""
     identity, db, source = _identity(request), request.app.state.service.db, client_address(request)
@@ -119,7 +123,11 @@ def list_tokens(request: Request, all_users: Annotated[bool, Query(alias="all")]
     "/tokens",
     status_code=201,
     dependencies=[require("viewer", audit="token.create")],
-    responses={201: {"headers": {"Location": {"description": "the new token's URL", "schema": {"type": "string"}}}}, 403: {}},
+    responses={
+        201: {"headers": {"Location": {"description": "the new token's URL", "schema": {"type": "string"}}}},
+        403: {},
+        409: {"description": "Authentication is off on this server: API tokens are not needed"},
+    },
 )
 def create_token(body: I.TokenCreate, request: Request, response: Response) -> I.TokenCreated:
     """A new token with a role no higher than the caller's; its secret is in this response only, its URL in ``Location``."""

@@ -383,3 +383,26 @@ def test_stream_hello_tells_the_runs_real_status(client: TestClient) -> None:
     finally:
         for run_id in (second, first):
             client.post(f"/api/runs/{run_id}/cancel")
+
+
+def test_every_operation_documents_the_checks_every_request_passes(client: TestClient) -> None:
+    """Found in review: an unknown query parameter's 422 was real but undocumented on operations without
+    parameters, the Host check's 400 was documented nowhere, and two routes' own refusals were missing or
+    generic. Oracle: what the server answers, read against what the spec says for that operation."""
+    spec = client.get("/openapi.json").json()
+    paths = spec["paths"]
+    answered = 0
+    for path, ops in paths.items():
+        for method, op in ops.items():
+            assert {"400", "422"} <= set(op["responses"]), (method, path)
+        if "{" in path or "get" not in ops or path.endswith("/stream"):
+            continue
+        r = client.get(path, params={"zz_unknown": "1"})
+        if r.status_code == 422 and r.json()["error"]["field"] == "zz_unknown":
+            answered += 1
+    assert answered >= 10, answered  # the real 422s the loop saw (each documented, above)
+    bad_host = client.get("/api/health", headers={"Host": "evil.example"})
+    assert bad_host.status_code == 400 and bad_host.json()["error"]["code"] == "invalid_host"
+    assert paths["/api/auth/login"]["post"]["responses"]["401"]["description"].startswith("Wrong user name or password")
+    assert client.post("/api/tokens", json={"name": "x"}).status_code == 409  # this fixture's server has auth off
+    assert "Authentication is off" in paths["/api/tokens"]["post"]["responses"]["409"]["description"]
