@@ -43,10 +43,19 @@ def cookie_secure(request: Request) -> bool:
 @router.post(
     "/auth/login",
     dependencies=[public()],
-    responses={401: {"description": "Wrong user name or password (the message does not say which)"}, 429: {}},
+    responses={
+        401: {"description": "Wrong user name or password (the message does not say which)"},
+        409: {"description": "Authentication is off on this server: there is nothing to log in to"},
+        429: {},
+    },
 )
 async def login(body: I.LoginIn, request: Request, response: Response) -> I.Me:
     """Check the password and open a session (HttpOnly, SameSite=Strict cookie; CSRF token in the body)."""
+    if not request.app.state.settings.auth_enabled:
+        # it used to open a session and answer auth_enabled: true on a server without authentication
+        raise Conflict(
+            "authentication is off on this server (everyone is its implicit local user): log in is not needed", field="auth"
+        )
     identity, db, source = _identity(request), request.app.state.service.db, client_address(request)
     try:
         new = await run_in_threadpool(identity.login, body.username, body.password, source)

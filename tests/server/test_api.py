@@ -405,4 +405,9 @@ def test_every_operation_documents_the_checks_every_request_passes(client: TestC
     assert bad_host.status_code == 400 and bad_host.json()["error"]["code"] == "invalid_host"
     assert paths["/api/auth/login"]["post"]["responses"]["401"]["description"].startswith("Wrong user name or password")
     assert client.post("/api/tokens", json={"name": "x"}).status_code == 409  # this fixture's server has auth off
+    # found in review: a login on it opened a session and answered auth_enabled: true
+    login = client.post("/api/auth/login", json={"username": "local", "password": "x" * 12})
+    assert login.status_code == 409 and login.json()["error"]["field"] == "auth", login.text
+    assert "set-cookie" not in login.headers
+    assert "Authentication is off" in paths["/api/auth/login"]["post"]["responses"]["409"]["description"]
     assert "Authentication is off" in paths["/api/tokens"]["post"]["responses"]["409"]["description"]
