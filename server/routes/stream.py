@@ -50,7 +50,10 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
         names = [c.strip() for c in channels.split(",") if c.strip() and c.strip() != "time_s"]
         unknown = [n for n in names if n not in CHANNEL_UNITS]
         if unknown:
-            await _error_close(websocket, 422, "invalid", f"unknown channel(s) {', '.join(unknown)}", "channels")
+            known = ", ".join(n for n, _ in CHANNELS if n != "time_s")  # as the signals endpoints list them
+            await _error_close(
+                websocket, 422, "invalid", f"unknown channel(s) {', '.join(unknown)}; the stream has: {known}", "channels"
+            )
             return
     hub = service.hub
     sub = hub.subscribe(run_id, tuple(names) if channels else None)

@@ -209,6 +209,8 @@ def test_the_stream_refuses_an_unknown_query_parameter_as_it_refuses_an_unknown_
         code == closes["channels"][0] == 4422
         and reason == message == "unknown query parameter 'channel'; this endpoint takes: channels"
     )
+    # an unknown channel's error lists the channels there are, as the signals endpoints do
+    assert closes["channels"][2].startswith("unknown channel(s) speed; the stream has: speed_rpm, "), closes["channels"]
     with connect(f"{base}?channels=speed_rpm", open_timeout=10) as ws:  # the declared one is still taken
         assert json.loads(ws.recv(timeout=10))["type"] == "hello"
 
