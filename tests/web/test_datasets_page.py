@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 from playwright.sync_api import expect
 
-from tests.web.test_pages import TIMEOUT_MS, shot
+from tests.web.test_pages import TIMEOUT_MS, assert_plots_legible, shot
 
 
 def _truth_csv(tmp_path) -> str:
@@ -136,6 +136,7 @@ def test_upload_map_identify_and_export(page_and_errors, server, screenshots, tm
     assert page.evaluate("document.querySelector('#ds-bode-plot').layout.shapes.length") == 1  # excited band
     assert page.evaluate("document.querySelector('#ds-coherence-plot').data[0].y.length") > 10
     shot(page, screenshots, "datasets-identified")
+    assert_plots_legible(page, "datasets-plots", screenshots)
     # export: every link of the SS row answers with a file
     hrefs = page.eval_on_selector_all(".ds-fit-table tbody tr:first-child a", "as => as.map(a => a.getAttribute('href'))")
     assert {h.rsplit(".", 1)[1] for h in hrefs} == {"json", "mat", "py"}

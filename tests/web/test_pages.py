@@ -60,6 +60,67 @@ def overlap(a: dict, b: dict) -> bool:
     )
 
 
+#: JS: every visible plotly plot's drawn title, axis titles and legend boxes (page coordinates) and texts.
+_PLOT_LABELS = r"""() => [...document.querySelectorAll(".js-plotly-plot")].filter(d => d.getClientRects().length).map(d => {
+  const box = (e) => { if (!e) return null; const r = e.getBoundingClientRect();
+    return r.width > 0 ? { x: r.left, y: r.top, width: r.width, height: r.height } : null; };
+  const text = (sel) => { const e = d.querySelector(sel); return e ? e.textContent.trim() : ""; };
+  const axisTitles = (re) => [...d.querySelectorAll("text")].filter(e => re.test(e.getAttribute("class")) && e.textContent.trim());
+  const xs = axisTitles(/^x\d*title$/), ys = axisTitles(/^y\d*title$/);
+  return { id: d.id || d.parentNode.id || d.className, title: text(".gtitle"),
+    xTitles: xs.map(e => e.textContent.trim()), yTitles: ys.map(e => e.textContent.trim()),
+    titleBox: box(d.querySelector(".gtitle")), xTitleBoxes: xs.map(box),
+    legendBox: box(d.querySelector(".legend rect.bg")), legendItems: d.querySelectorAll(".legend .traces").length };
+})"""
+#: An axis title names its unit in brackets or parentheses: "time [s]", "gain (dB)".
+_UNIT = re.compile(r"[\[(][^\])]+[\])]")
+
+
+def plot_label_faults(page) -> list[str]:
+    """What is wrong with the labels of every visible plotly plot on the page (at least one plot).
+
+    Each plot needs a title, x and y axis titles naming their units and a legend with entries, and the
+    legend's box must not share any area with the title's box or the x-axis title's box.
+    """
+    plots = page.evaluate(_PLOT_LABELS)
+    assert plots, "no plotly plot is shown"
+    faults = []
+    for p in plots:
+        where = f"{p['id']} ({p['title'] or 'untitled'!r})"
+        faults += [f"{where}: no {what}" for what in ("title", "xTitles", "yTitles") if not p[what]]
+        faults += [f"{where}: axis title {t!r} names no unit" for t in p["xTitles"] + p["yTitles"] if not _UNIT.search(t)]
+        if not p["legendBox"] or not p["legendItems"]:
+            faults.append(f"{where}: no legend")
+            continue
+        for what, other in [("title", p["titleBox"])] + [("x-axis title", b) for b in p["xTitleBoxes"]]:
+            if other and overlap(p["legendBox"], other):
+                faults.append(f"{where}: legend {p['legendBox']} overlaps the {what} {other}")
+    return faults
+
+
+def assert_plots_legible(page, name: str, screenshots=None) -> None:
+    """At 1280 x 800 and at 1920 x 1080 (the page resized, plotly redrawn): every plot's labels are there, legends clear of titles.
+
+    The page's own size is restored afterwards; with ``screenshots`` a full-page shot ``{name}-{width}`` is taken at each size.
+    """
+    size = page.viewport_size
+    faults = []
+    for width, height in ((1280, 800), (1920, 1080)):
+        page.set_viewport_size({"width": width, "height": height})
+        # redraw every plot at its new width now (plotly's own resize handler is debounced)
+        page.evaluate(
+            "Promise.all([...document.querySelectorAll('.js-plotly-plot')].filter(d => d.getClientRects().length)"
+            ".map(d => Plotly.Plots.resize(d)))"
+        )
+        page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        faults += [f"{width}x{height} {f}" for f in plot_label_faults(page)]
+        if screenshots is not None:
+            page.evaluate("window.scrollTo(0, 0)")
+            page.screenshot(path=str(screenshots / f"{name}-{width}.png"), full_page=True)
+    page.set_viewport_size(size)
+    assert not faults, f"{name}:\n" + "\n".join(faults)
+
+
 def assert_header_fits(page, width_px: int) -> None:
     """The header's nav and its right-hand part (user, version) lie side by side in the window, the version on one line."""
     nav, right, version = (page.locator(q).bounding_box() for q in ("nav", ".top-right", "#server-version"))
@@ -230,6 +291,7 @@ def test_batch_run_shows_summary(page_and_errors, screenshots):
     assert page.evaluate("document.getElementById('plot-speed').data.length") >= 2
     expect(page.locator("#export-csv")).to_be_visible()
     shot(page, screenshots, "run-view")
+    assert_plots_legible(page, "run-view-plots", screenshots)
 
 
 def test_bad_input_error_next_to_field(page_and_errors, screenshots):
@@ -311,6 +373,7 @@ def test_history_compare_and_export(page_and_errors, server, screenshots):
     )
     assert diff_late and min(diff_late) > 5.0
     shot(page, screenshots, "compare")
+    assert_plots_legible(page, "compare-plots", screenshots)
     # deep link + reload restores the view
     page.reload()
     page.wait_for_function(

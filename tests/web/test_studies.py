@@ -12,6 +12,8 @@ import time
 
 from playwright.sync_api import expect
 
+from tests.web.test_pages import assert_plots_legible
+
 RUN_TIMEOUT_MS = 90_000
 TIMEOUT_MS = 45_000  # a wait, not a timing: a loaded 2-core machine (load 25 in one CI run) needed more than 20 s to load a page
 NUM = re.compile(r"^-?\d+(\.\d+)?$")
@@ -91,6 +93,7 @@ def test_identification_chirp_fit_on_model_board(page_and_errors, screenshots):
     assert n_traces(page, "bode") == 6  # ss, hw, tf: magnitude + phase
     assert n_traces(page, "plot-resid-auto") == 4 + 2  # four models + the ±band
     shot(page, screenshots, "identify-results-1280")
+    assert_plots_legible(page, "identify-plots", screenshots)
     # the run view (history deep link) renders the same panels
     page.evaluate("window.studyView = null")  # the kind page showed this run too: wait for the run view's own render
     page.goto(f"/#/runs/{run_id}")
@@ -174,6 +177,7 @@ def test_validation_rmse_table(page_and_errors, screenshots):
     page.set_viewport_size({"width": 1920, "height": 1080})
     assert_tiles_fit(page)
     shot(page, screenshots, "validate-results-1920")
+    assert_plots_legible(page, "validate-plots", screenshots)
 
 
 #: JS: the study tiles whose value wraps (its box is taller than one line of its font), whose value and unit
@@ -437,6 +441,7 @@ def test_cruise_with_and_without_dob(page_and_errors, screenshots):
     page.locator("#cruise-loop-bode").scroll_into_view_if_needed()
     page.locator("#cruise-loop-bode").screenshot(path=str(screenshots / "cruise-loop-bode.png"))
     shot(page, screenshots, "cruise-results-1280")
+    assert_plots_legible(page, "cruise-plots", screenshots)
 
     # the tuner: moving the Ms target retunes on the identified model and redraws responses and margins
     page.wait_for_function("window.studyView.tuned >= 1", timeout=TIMEOUT_MS)
@@ -508,6 +513,7 @@ def test_paper_run_tables_beside_paper(wide_page, screenshots):
     assert n_traces(page, "paper-loop-bode") == 4 * n_points  # (PID, PID + DOB) x (magnitude, phase)
     page.locator("#paper-loop-bode").screenshot(path=str(screenshots / "paper-loop-bode.png"))
     shot(page, screenshots, "paper-results-1920")
+    assert_plots_legible(page, "paper-plots", screenshots)
 
 
 def test_cruise_schedules_on_stored_models(page_and_errors, screenshots):

@@ -265,7 +265,7 @@ export async function plotChannels(container, { title, yTitle, y2Title, series, 
     yaxis: s.y2 ? "y2" : "y",
     hovertemplate: `%{y:.3f} ${s.unit || ""}<extra>${s.name}</extra>`,
   }));
-  const layout = baseLayout({ title, yTitle, xTitle });
+  const layout = titledLayout({ title, yTitle, xTitle });
   if (series.some((s) => s.y2)) {
     layout.yaxis2 = {
       title: { text: y2Title, standoff: 4 },
@@ -282,7 +282,7 @@ export async function plotChannels(container, { title, yTitle, y2Title, series, 
       { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } },
     ];
   }
-  await Plotly.react(container, traces, layout, plotConfig);
+  await drawTitled(container, traces, layout);
 }
 
 export function chartBox(cls = "") {
@@ -300,14 +300,8 @@ export function purge(root) {
  */
 export async function plotFigure(container, { title, xTitle, yTitle, traces, layout = {} }) {
   const Plotly = await loadPlotly();
-  const base = baseLayout({ title, yTitle, xTitle });
-  // title on the first line, the legend under it (above the plot area), so long legends never cover the title
-  const nLegend = traces.filter((t) => t.showlegend !== false && t.name).length;
-  const rows = Math.max(1, Math.ceil(nLegend / Math.max(1, Math.floor((container.clientWidth || 600) / 190))));
-  base.title = { ...base.title, y: 1, yref: "container", yanchor: "top", pad: { t: 8 } };
-  base.legend = { ...base.legend, x: 0, xanchor: "left", y: 1.0, yanchor: "bottom" };
-  base.margin = { ...base.margin, t: 30 + 17 * rows };
-  const merged = { ...base, ...layout };
+  const base = titledLayout({ title, yTitle, xTitle });
+  const merged = { ...base, ...layout, margin: { ...base.margin, ...layout.margin } };
   for (const ax of ["xaxis", "yaxis"])
     if (layout[ax]) merged[ax] = { ...base[ax], ...layout[ax], title: layout[ax].title || base[ax].title };
   for (const ax of ["xaxis2", "yaxis2"])
@@ -331,5 +325,45 @@ export async function plotFigure(container, { title, xTitle, yTitle, traces, lay
       { text: "no data", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5, font: { size: 14, color: "#7d8a99" } },
     ];
   }
-  await Plotly.react(container, traces, merged, plotConfig);
+  await drawTitled(container, traces, merged);
+}
+
+/** Space between the title's drawn box and the legend's [px]. */
+const LEGEND_GAP_PX = 4;
+
+/** baseLayout for a static plot: the title pinned to the top, the legend in rows of its own under it, on the plot's top edge. */
+function titledLayout(labels) {
+  const base = baseLayout(labels);
+  base.title = { ...base.title, y: 1, yref: "container", yanchor: "top", pad: { t: 8 } };
+  base.legend = { ...base.legend, x: 0, xanchor: "left", y: 1, yanchor: "bottom" };
+  return base;
+}
+
+/**
+ * Draw a titledLayout plot, then after every draw (a resize included) make the top margin hold the title and the
+ * legend's rows as drawn: how many rows a legend wraps to depends on the plot's width, known only once it is drawn.
+ */
+async function drawTitled(container, traces, layout) {
+  await window.Plotly.react(container, traces, layout, plotConfig);
+  // once per plot: a purged and redrawn container has lost its listeners, so the old one is dropped and added again
+  const fit = legendFitters.get(container) || (() => fitLegendRow(container));
+  legendFitters.set(container, fit);
+  container.removeListener("plotly_afterplot", fit);
+  container.on("plotly_afterplot", fit);
+  await fitLegendRow(container);
+}
+
+/** Each static plot's plotly_afterplot handler (fitLegendRow on that plot). */
+const legendFitters = new WeakMap();
+
+/** Set the top margin to the title's and the legend's drawn heights when it differs from them (a no-op once it fits). */
+function fitLegendRow(container) {
+  const title = container.querySelector(".gtitle"),
+    legend = container.querySelector(".legend rect.bg"),
+    top = container.getBoundingClientRect().top;
+  if (!legend || !container._fullLayout) return Promise.resolve();
+  const titleBottomPx = title ? title.getBoundingClientRect().bottom - top : 0;
+  const needPx = Math.ceil(titleBottomPx + LEGEND_GAP_PX + legend.getBoundingClientRect().height);
+  if (Math.abs(needPx - container.layout.margin.t) < 1) return Promise.resolve();
+  return window.Plotly.relayout(container, { "margin.t": needPx });
 }

@@ -485,7 +485,7 @@ async function showResults(root, run) {
     const orders = sel.scores.map((x) => x.order);
     await plotFigure(orderBox, {
       title: `SS order selection (suggested order ${sel.suggested_order})`,
-      xTitle: "order n",
+      xTitle: "order n [-]",
       yTitle: "validation fit [%]",
       traces: [
         { x: orders, y: sel.scores.map((x) => x.fit_percent_validation), name: "validation fit [%]", mode: "lines+markers" },

@@ -384,8 +384,6 @@ async function poleZeroPlot(box, m, e) {
       zeroline: true,
       ...(plane === "z" ? { scaleanchor: "x", scaleratio: 1 } : {}),
     },
-    legend: { orientation: "h", x: 0, xanchor: "left", y: -0.2, font: { size: 10 } },
-    margin: { l: 58, r: 12, t: 30, b: 78 },
   };
   await plotFigure(box, {
     title: `${METHOD_SHORT[m]} — ${plane === "z" ? "z-plane (discrete)" : "s-plane (continuous)"}`,
