@@ -40,9 +40,22 @@ def cookie_secure(request: Request) -> bool:
     return setting == "true" or (setting == "auto" and request.url.scheme == "https")
 
 
-@router.post("/auth/login", dependencies=[public()], responses={401: {}, 429: {}})
+@router.post(
+    "/auth/login",
+    dependencies=[public()],
+    responses={
+        401: {"description": "Wrong user name or password (the message does not say which)"},
+        409: {"description": "Authentication is off on this server: there is nothing to log in to"},
+        429: {},
+    },
+)
 async def login(body: I.LoginIn, request: Request, response: Response) -> I.Me:
     """Check the password and open a session (HttpOnly, SameSite=Strict cookie; CSRF token in the body)."""
+    if not request.app.state.settings.auth_enabled:
+        # it used to open a session and answer auth_enabled: true on a server without authentication
+        raise Conflict(
+            "authentication is off on this server (everyone is its implicit local user): log in is not needed", field="auth"
+        )
     identity, db, source = _identity(request), request.app.state.service.db, client_address(request)
     try:
         new = await run_in_threadpool(identity.login, body.username, body.password, source)
@@ -119,7 +132,11 @@ def list_tokens(request: Request, all_users: Annotated[bool, Query(alias="all")]
     "/tokens",
     status_code=201,
     dependencies=[require("viewer", audit="token.create")],
-    responses={201: {"headers": {"Location": {"description": "the new token's URL", "schema": {"type": "string"}}}}, 403: {}},
+    responses={
+        201: {"headers": {"Location": {"description": "the new token's URL", "schema": {"type": "string"}}}},
+        403: {},
+        409: {"description": "Authentication is off on this server: API tokens are not needed"},
+    },
 )
 def create_token(body: I.TokenCreate, request: Request, response: Response) -> I.TokenCreated:
     """A new token with a role no higher than the caller's; its secret is in this response only, its URL in ``Location``."""
