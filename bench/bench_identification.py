@@ -104,6 +104,7 @@ if which == "nfoursid":
     import scipy.signal
     yh = scipy.signal.dlsim((ss.a, ss.b, ss.c, ss.d, 1.0), u)[1][:, 0]
     f = fit(y, yh)
+    note = "order 2 and no input delay: nfoursid estimates none, and the record's 30 ms is not modelled"
 else:
     from sysidentpy.basis_function import Polynomial
     from sysidentpy.model_structure_selection import FROLS
@@ -111,7 +112,9 @@ else:
     model.fit(X=u.reshape(-1, 1), y=y.reshape(-1, 1))
     yh = model.predict(X=u.reshape(-1, 1), y=y[:35].reshape(-1, 1), steps_ahead=None)
     f = fit(y[35:], yh[35:, 0])
-print(json.dumps({"fit": f, "time_s": time.perf_counter() - t0, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    note = "" if np.isfinite(f) else "its free-run simulation diverged (non-finite output), so no fit"
+print(json.dumps({"fit": f if np.isfinite(f) else None, "note": note, "time_s": time.perf_counter() - t0,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
@@ -137,7 +140,9 @@ def _row(label: str, n: int, r: dict[str, Any], ref: dict[str, Any] | None = Non
         ratio = f"   x{r['time_s'] / ref['time_s']:.2f} time vs engine_core ss"
     extra = f"  delay {r['delay']}" if r.get("delay") is not None else ""
     cpu = f" (cpu {r['cpu_s']:.2f} s)" if "cpu_s" in r else ""
-    return f"{label:22s} {n:>9,d} {r['time_s']:9.2f} s{cpu} {r['peak_mb']:9.0f} MB   fit {r['fit']:7.2f} %{extra}{ratio}"
+    fit = "   fit     — " if r["fit"] is None else f"   fit {r['fit']:7.2f} %"
+    note = f"   ({r['note']})" if r.get("note") else ""
+    return f"{label:22s} {n:>9,d} {r['time_s']:9.2f} s{cpu} {r['peak_mb']:9.0f} MB{fit}{extra}{ratio}{note}"
 
 
 def _parse_in_child(path: str, name: str, queue: Any) -> None:
