@@ -133,13 +133,12 @@ def test_the_console_fits_its_window_nothing_cut_nothing_overlapping(browser, se
         assert_no_sideways_scroll(page, "#statusbar")
         page.click("#live-limits summary")  # the live limits' table, open
         assert_no_sideways_scroll(page, "#live-limits, .limits-tbl")
-        # the session set-up (shown again after Stop) and every select of the console show their options uncut
-        page.click("#live-stop")
-        page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
-        expect(page.locator("#session-setup")).to_have_attribute("open", "")
-        assert_options_fit(page, ".panel.controls select, .charts-panel select:not(.tile-pick)")
-        assert_no_sideways_scroll(page, "#alarm-list, .panel.controls")
-        # every strip chart keeps its title, its axis titles with units and its legend, the legend clear of the title
+        # while samples arrive, every strip chart keeps its title, its axis titles with units and its legend, the legend
+        # clear of the title (a chart drawn before its first samples has no legend entries yet: wait for them)
+        page.wait_for_function(
+            "[...document.querySelectorAll('#chart-grid .chart')].every(c => c.querySelector('.legend .traces'))",
+            timeout=TIMEOUT_MS,
+        )
         parts = page.evaluate(_CHART_PARTS)
         assert len(parts) == 6, parts
         for p in parts:
@@ -148,4 +147,10 @@ def test_the_console_fits_its_window_nothing_cut_nothing_overlapping(browser, se
             assert not overlap(p["title"], p["legend"]), p
             c, lg = p["chart"], p["legend"]
             assert c["x"] <= lg["x"] and lg["x"] + lg["width"] <= c["x"] + c["width"] + 0.5 and lg["y"] >= c["y"], p
+        # the session set-up (shown again after Stop) and every select of the console show their options uncut
+        page.click("#live-stop")
+        page.wait_for_function("window.stats.status === 'stopped'", timeout=TIMEOUT_MS)
+        expect(page.locator("#session-setup")).to_have_attribute("open", "")
+        assert_options_fit(page, ".panel.controls select, .charts-panel select:not(.tile-pick)")
+        assert_no_sideways_scroll(page, "#alarm-list, .panel.controls")
         shot(page, screenshots, f"bench-layout-{size[0]}")
