@@ -97,4 +97,5 @@ def test_live_load_command_is_checked_against_the_dyno_envelope() -> None:
     assert s.demand.load_torque_nm == 20.0  # the profile's value at t = 0 is the starting load
     with pytest.raises(ConfigError) as exc:
         s.command(load_torque_nm=120.0)
-    assert exc.value.field == "load_torque_nm" and "94.5" in exc.value.message
+    # 98 % of the 449 A dyno_current trip times Kt (0.21 Nm/A): a held load stays under the trip, not at the 450 A clamp
+    assert exc.value.field == "load_torque_nm" and "-92.4 to 92.4" in exc.value.message, exc.value.message
