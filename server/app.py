@@ -16,6 +16,7 @@ from contextlib import asynccontextmanager
 from http import HTTPStatus
 from typing import Any
 
+import anyio.to_thread
 import pydantic
 from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -268,6 +269,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # Threads that release the GIL around I/O (a POST's SQLite write, the job dispatcher) wait up
         # to one switch interval to get it back from the busy event loop; 1 ms instead of 5 ms.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         check_can_start(settings, identity)
         if service.replicas is None:  # SQLite: one server per data dir, so whatever is active was ours
             lock.acquire()  # (raises naming the holder); PostgreSQL replicas share the directory

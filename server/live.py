@@ -254,7 +254,7 @@ class LiveManager:
 
     def reset(self, run_id: str, token: str | None, *, acknowledge: bool, by: str = "operator") -> None:
         with self._acting(run_id, token) as session:
-            session.reset(by=by, acknowledge=acknowledge)
+            session.reset(by=by, acknowledge=acknowledge, at=utcnow().isoformat(timespec="seconds"))
 
     def acknowledge(self, run_id: str, token: str | None, *, by: str = "operator") -> int:
         with self._acting(run_id, token) as session:

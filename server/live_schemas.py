@@ -31,7 +31,8 @@ class AlarmPublic(BaseModel):
     reaction: str
     cleared_time_s: float | None
     acknowledged_by: str | None
-    acknowledged_at: str | None
+    acknowledged_time_s: float | None = Field(default=None, description="the session time it was acknowledged at [s]")
+    acknowledged_at: str | None = Field(description="the wall clock it was acknowledged at (UTC, ISO 8601); none in a batch run")
     by: str | None = Field(default=None, description="who raised it: an emergency stop's operator; none for a limit or a clamp")
 
 

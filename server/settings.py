@@ -30,6 +30,12 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535, description="TCP port the server listens on")
 
     max_workers: int = Field(default=2, ge=1, le=64, description="simulation worker processes")
+    api_threads: int = Field(
+        default=40,
+        ge=1,
+        le=256,
+        description="threads that run the API's blocking work (database queries, files) at once; more wait their turn",
+    )
     dask_scheduler: str = Field(
         default="",
         description="address of a Dask scheduler (tcp://host:port) that runs sweep members; empty = the local worker pool",

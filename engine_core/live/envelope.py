@@ -1,6 +1,10 @@
-"""The engine's torque envelope at a speed, and the throttle a dyno holding that speed can absorb.
+"""The engine's torque envelope at a speed, and the throttles and speeds a dyno holding the speed can take.
 
-The first bounds an n/T torque set-point, the second the throttle of n/α.
+The engine's envelope bounds an n/T torque set-point.  In n/α the dyno holding the speed
+must absorb the engine's steady-state torque (less the shaft's friction) when it brakes and
+supply it when it motors; :func:`dyno_torque_range_nm` is how much it can, and from it come
+the throttle's range at a speed (:func:`throttle_floor_deg`, :func:`throttle_ceiling_deg`) and
+the speed set-point's range for a held throttle (:func:`speed_band_rpm`).
 """
 
 from __future__ import annotations
@@ -11,11 +15,42 @@ import math
 import scipy.optimize
 
 from engine_core.plant.bench import KernelTables, build_tables, engine_steady_state
-from engine_core.plant.params import BenchParams, LimitParams, SensorParams
+from engine_core.plant.params import BenchParams, DynoParams, LimitParams, SensorParams
 from engine_core.units import RPM_PER_RAD_S
 
 #: The throttle's full range [deg] (the plate's travel beyond which the map adds nothing is inside it).
 FULL_THROTTLE_DEG = 90.0
+#: Below this speed [rpm] the mean-value model is outside its range (it gives 0 Nm at 0 rpm and
+#: over 120 Nm at 50 rpm); a speed band reaching down to it starts at 0.
+MODEL_MIN_SPEED_RPM = 300.0
+
+
+def dyno_torque_range_nm(dyno: DynoParams, speed_rpm: float, current_a: float) -> tuple[float, float]:
+    """Least and most steady torque [Nm] the dyno can absorb at ``speed_rpm`` (negative: it motors).
+
+    Its current ``i`` (positive motoring; it absorbs ``-Kt i``) is bounded by ``current_a``
+    and its armature voltage ``Ke w + R i`` by the bus, ``|Ke w + R i| <= Vbus``.  Below the
+    speed where the back-emf reaches the bus voltage (3836 rpm) it can motor; above it the
+    back-emf drives at least ``(Ke w - Vbus) / R`` into the bus, so the least it absorbs is
+    positive (a minimum brake), and once that exceeds ``current_a`` (4135 rpm at 98 % of
+    449 A) it can hold nothing steady: the least is then above the most.
+    """
+    w = abs(float(speed_rpm)) / RPM_PER_RAD_S
+    kt, ke, r, vbus = (
+        dyno.torque_constant_nm_per_a,
+        dyno.back_emf_constant_v_per_rad_s,
+        dyno.armature_resistance_ohm,
+        dyno.bus_voltage_v,
+    )
+    motor_a = min(current_a, (vbus - ke * w) / r)
+    brake_a = min(current_a, (vbus + ke * w) / r)
+    return -kt * motor_a, kt * brake_a
+
+
+def _held_torque_nm(params: BenchParams, tables: KernelTables, throttle_deg: float, speed_rpm: float) -> float:
+    """What the dyno holding ``speed_rpm`` must absorb in steady state [Nm]: engine torque less shaft friction."""
+    friction_nm = params.shaft.friction_nms_per_rad * speed_rpm / RPM_PER_RAD_S
+    return float(engine_steady_state(params, tables, throttle_deg, float(speed_rpm)).engine_torque_nm) - friction_nm
 
 
 def engine_torque_envelope_nm(params: BenchParams, speed_rpm: float) -> tuple[float, float]:
@@ -49,10 +84,9 @@ def throttle_ceiling_deg(params: BenchParams, speed_rpm: float, absorb_nm: float
 @functools.lru_cache(maxsize=4096)
 def _ceiling(params: BenchParams, speed_rpm: int, absorb_nm: float, max_deg: float) -> float:
     tables = _tables(params)
-    friction_nm = params.shaft.friction_nms_per_rad * speed_rpm / RPM_PER_RAD_S
 
     def excess_nm(throttle_deg: float) -> float:
-        return engine_steady_state(params, tables, throttle_deg, float(speed_rpm)).engine_torque_nm - friction_nm - absorb_nm
+        return _held_torque_nm(params, tables, throttle_deg, speed_rpm) - absorb_nm
 
     if excess_nm(max_deg) <= 0.0:
         return max_deg
@@ -60,6 +94,73 @@ def _ceiling(params: BenchParams, speed_rpm: int, absorb_nm: float, max_deg: flo
         return 0.0
     root = float(scipy.optimize.brentq(excess_nm, 0.0, max_deg, xtol=1e-4))
     return math.floor(root * 100.0) / 100.0
+
+
+def throttle_floor_deg(params: BenchParams, speed_rpm: float, least_nm: float, max_deg: float) -> float:
+    """Smallest throttle [deg] whose steady-state engine torque at ``speed_rpm`` the dyno can hold there.
+
+    The dyno absorbs at least ``least_nm`` (:func:`dyno_torque_range_nm`: negative while it
+    can motor, positive above the back-emf limit); the floor is where ``T_e(alpha, n) - B w``
+    reaches it (0 when the closed throttle is already enough, ``max_deg`` when even wide
+    open is not).  Rounded up to 0.01 deg; speed and torque rounded to 1 rpm and 0.1 Nm, each
+    pair computed once.
+    """
+    return _floor(params, round(float(speed_rpm)), round(float(least_nm), 1), float(max_deg))
+
+
+@functools.lru_cache(maxsize=4096)
+def _floor(params: BenchParams, speed_rpm: int, least_nm: float, max_deg: float) -> float:
+    tables = _tables(params)
+
+    def margin_nm(throttle_deg: float) -> float:
+        return _held_torque_nm(params, tables, throttle_deg, speed_rpm) - least_nm
+
+    if margin_nm(0.0) >= 0.0:
+        return 0.0
+    if margin_nm(max_deg) <= 0.0:
+        return max_deg
+    root = float(scipy.optimize.brentq(margin_nm, 0.0, max_deg, xtol=1e-4))
+    return math.ceil(root * 100.0) / 100.0
+
+
+def speed_band_rpm(params: BenchParams, throttle_deg: float, current_a: float, max_rpm: float) -> tuple[float, float]:
+    """Speeds [rpm] from 0 to ``max_rpm`` at which the dyno can hold a throttle of ``throttle_deg`` steady.
+
+    The dyno holding the speed must absorb ``T_e(alpha, n) - B w`` (within
+    :func:`dyno_torque_range_nm` at ``current_a``).  At a fixed throttle that torque falls as
+    the speed rises (the throttled air is shared by more cycles), so the band is one interval:
+    its low end is where a wide throttle's torque comes down to what the dyno can absorb,
+    its high end where the torque falls below the least it absorbs (its back-emf brakes
+    above 3836 rpm).  Ends are rounded inwards to 1 rpm; a band that reaches down to
+    :data:`MODEL_MIN_SPEED_RPM` starts at 0.  ``(max_rpm, max_rpm)`` when no speed fits (from
+    about 22 deg on: wide enough that the dyno absorbs it only above 4135 rpm, where it can
+    hold nothing steady).
+    """
+    return _band(params, round(float(throttle_deg), 2), round(float(current_a), 1), round(float(max_rpm)))
+
+
+@functools.lru_cache(maxsize=1024)
+def _band(params: BenchParams, throttle_deg: float, current_a: float, max_rpm: int) -> tuple[float, float]:
+    tables = _tables(params)
+
+    def over_nm(speed_rpm: float) -> float:  # > 0: more than the dyno absorbs
+        return (
+            _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, current_a)[1]
+        )
+
+    def under_nm(speed_rpm: float) -> float:  # < 0: less than the dyno must absorb (or more drag than it supplies)
+        return (
+            _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, current_a)[0]
+        )
+
+    lo_rpm, hi_rpm = MODEL_MIN_SPEED_RPM, float(max_rpm)
+    if over_nm(hi_rpm) > 0.0 or under_nm(lo_rpm) < 0.0:
+        return float(max_rpm), float(max_rpm)
+    lo = 0.0 if over_nm(lo_rpm) <= 0.0 else math.ceil(float(scipy.optimize.brentq(over_nm, lo_rpm, hi_rpm, xtol=0.1)))
+    hi = hi_rpm if under_nm(hi_rpm) >= 0.0 else math.floor(float(scipy.optimize.brentq(under_nm, lo_rpm, hi_rpm, xtol=0.1)))
+    if hi < lo:  # too wide to absorb below the speed where it is already too little to hold
+        return float(max_rpm), float(max_rpm)
+    return float(lo), float(hi)
 
 
 @functools.lru_cache(maxsize=8)

@@ -104,7 +104,8 @@ class Alarm:
     reaction: str
     cleared_time_s: float | None = None
     acknowledged_by: str | None = None
-    acknowledged_at: str | None = None
+    acknowledged_time_s: float | None = None  # the session time it was acknowledged at [s]
+    acknowledged_at: str | None = None  # the wall clock then (UTC, ISO 8601), where the caller knows it
     by: str | None = None  # who raised it (an emergency stop's operator); none for a limit or a clamp
 
 
@@ -295,9 +296,9 @@ class LimitMonitor:
                 cleared.append(alarm)
         return sorted(cleared, key=lambda a: a.cleared_time_s or 0.0)
 
-    def acknowledge(self, by: str, at: str) -> list[Alarm]:
-        """Acknowledge every unacknowledged alarm; returns those acknowledged now."""
+    def acknowledge(self, by: str, time_s: float, at: str | None = None) -> list[Alarm]:
+        """Acknowledge every unacknowledged alarm at session time ``time_s`` (wall clock ``at``); returns those acknowledged now."""
         done = [a for a in self.alarms if a.acknowledged_by is None]
         for a in done:
-            a.acknowledged_by, a.acknowledged_at = by, at
+            a.acknowledged_by, a.acknowledged_time_s, a.acknowledged_at = by, time_s, at
         return done

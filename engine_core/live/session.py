@@ -31,7 +31,13 @@ import numpy as np
 
 from engine_core.config import ENGINE_MODES, MODE_PAIRS, LiveConfig, RampRatesConfig, StagedLimitConfig, mode_pair_error
 from engine_core.errors import ConfigError
-from engine_core.live.envelope import engine_torque_envelope_nm, throttle_ceiling_deg
+from engine_core.live.envelope import (
+    dyno_torque_range_nm,
+    engine_torque_envelope_nm,
+    speed_band_rpm,
+    throttle_ceiling_deg,
+    throttle_floor_deg,
+)
 from engine_core.live.limits import DYNO_LIMITS, SAFE_STATE_MOOT, Alarm, LimitMonitor, LimitSpec
 from engine_core.live.state import (
     OPERATING,
@@ -299,38 +305,28 @@ class LiveSession:
     def allowed_ranges(self) -> dict[str, tuple[float, float]]:
         """Each numeric command's allowed range at the present operating point.
 
-        The load torque is bounded by the dyno's envelope at the present speed: the
-        current (:data:`THROTTLE_CURRENT_SHARE` of :meth:`dyno_current_bound_a`), and the bus
-        voltage that must also drive the back-emf.  The
-        throttle as :meth:`throttle_range` says, the speed setpoint by the
-        overspeed trip, the engine torque set-point (with engine control) by the
-        engine's steady-state envelope there and by the dyno's load envelope (in n/T the dyno
-        holds the speed, so it must absorb the engine's torque).
+        The load torque is bounded by the dyno's envelope at the present speed
+        (:func:`~engine_core.live.envelope.dyno_torque_range_nm` with its current at
+        :data:`THROTTLE_CURRENT_SHARE` of :meth:`dyno_current_bound_a`).  The throttle as
+        :meth:`throttle_range` says; the speed set-point by the overspeed trip and, in n/α, by
+        :meth:`setpoint_band_rpm` for the held throttle; the engine torque set-point (with
+        engine control) by the engine's steady-state envelope there and by the dyno's load
+        envelope (in n/T the dyno holds the speed, so it must absorb the engine's torque).
         """
-        d = self.bench.params.dyno
-        w = abs(float(self.bench.state[L.S_SPEED_RAD_S]))
+        speed_rpm = abs(float(self.bench.state[L.S_SPEED_RAD_S])) * RAD_S_TO_RPM
         # not the clamp itself: 94.5 Nm (the 450 A clamp) was offered and sat above the 449 A trip
-        torque_i = d.torque_constant_nm_per_a * THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a()
-        # |V| = |Ke w + R i| <= Vbus: braking (i < 0) can reach Vbus + Ke w over R, motoring only Vbus - Ke w
-        brake = d.torque_constant_nm_per_a * (d.bus_voltage_v + d.back_emf_constant_v_per_rad_s * w) / d.armature_resistance_ohm
-        motor = (
-            d.torque_constant_nm_per_a
-            * max(0.0, d.bus_voltage_v - d.back_emf_constant_v_per_rad_s * w)
-            / d.armature_resistance_ohm
-        )
-        trip = self.monitor.limits["overspeed"].trip if "overspeed" in self.monitor.limits else 8000.0
+        load = dyno_torque_range_nm(self.bench.params.dyno, speed_rpm, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a())
         out = {
-            "throttle_deg": self.throttle_range(self.demand.dyno_mode, w * RAD_S_TO_RPM),
-            "setpoint_rpm": (0.0, float(min(8000.0, trip))),
-            "load_torque_nm": (-float(min(torque_i, motor)), float(min(torque_i, brake))),
+            "throttle_deg": self.throttle_range(self.demand.dyno_mode, speed_rpm),
+            "setpoint_rpm": self.setpoint_band_rpm(self.demand.dyno_mode, self.demand.engine_mode, self._throttle.target),
+            "load_torque_nm": (min(load), load[1]),  # above 4135 rpm nothing but the most is steady
         }
         if self.engine_control is not None:
             # the torque set-point of n/T: the engine's envelope, and what the dyno holding the speed can
             # absorb (brake) or supply (motor) there; 150 Nm at 2000 rpm was accepted, then tripped the
             # dyno's current limit within 2 s
-            lo, hi = engine_torque_envelope_nm(self.bench.params, w * RAD_S_TO_RPM)
-            load_lo, load_hi = out["load_torque_nm"]
-            out["engine_torque_nm"] = (max(lo, load_lo), max(max(lo, load_lo), min(hi, load_hi)))
+            lo, hi = engine_torque_envelope_nm(self.bench.params, speed_rpm)
+            out["engine_torque_nm"] = (max(lo, load[0]), max(max(lo, load[0]), min(hi, load[1])))
         return out
 
     def dyno_current_bound_a(self) -> float:
@@ -346,20 +342,38 @@ class LiveSession:
 
         The plate's travel from closed to wide open (the kernel clamps its command there:
         90 deg less the closed angle).  With the dyno holding the speed (n/α) also no more
-        than it absorbs there in steady state with its current at
-        :data:`THROTTLE_CURRENT_SHARE` of the lower of its clamp and the ``dyno_current``
-        trip (see :func:`~engine_core.live.envelope.throttle_ceiling_deg`): 8 deg at 1000 rpm
-        was accepted, held the dyno at its 450 A clamp and tripped it.
+        than it absorbs there in steady state, and no less than it can make up by motoring,
+        with its current at :data:`THROTTLE_CURRENT_SHARE` of the lower of its clamp and the
+        ``dyno_current`` trip (:func:`~engine_core.live.envelope.throttle_ceiling_deg`,
+        :func:`~engine_core.live.envelope.throttle_floor_deg`): 8 deg at 1000 rpm was
+        accepted, held the dyno at its 450 A clamp and tripped it; a closed throttle at
+        4000 rpm was accepted, and the dyno, whose back-emf there is above its bus voltage
+        and so brakes at least 51 Nm, could not hold the speed.
         """
         max_deg = float(self.bench.tables.constants[L.C_THR_MAX_DEG])
         if dyno_mode != "speed":
             return 0.0, max_deg
-        d = self.bench.params.dyno
-        current_a = self.dyno_current_bound_a()
-        # braking, |V| = |Ke w - R |i|| <= Vbus also bounds the current (far above the clamp at these speeds)
-        brake_a = (d.bus_voltage_v + d.back_emf_constant_v_per_rad_s * abs(speed_rpm) / RAD_S_TO_RPM) / d.armature_resistance_ohm
-        absorb_nm = d.torque_constant_nm_per_a * min(THROTTLE_CURRENT_SHARE * current_a, brake_a)
-        return 0.0, throttle_ceiling_deg(self.bench.params, speed_rpm, absorb_nm, max_deg)
+        least_nm, absorb_nm = dyno_torque_range_nm(
+            self.bench.params.dyno, speed_rpm, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a()
+        )
+        lo = throttle_floor_deg(self.bench.params, speed_rpm, least_nm, max_deg)
+        return lo, max(lo, throttle_ceiling_deg(self.bench.params, speed_rpm, absorb_nm, max_deg))
+
+    def setpoint_band_rpm(self, dyno_mode: str, engine_mode: str, throttle_deg: float) -> tuple[float, float]:
+        """The speed set-point's allowed range [rpm]: below the overspeed trip and, in n/α, where the dyno holds ``throttle_deg``.
+
+        See :func:`~engine_core.live.envelope.speed_band_rpm`: a dyno holding a speed must
+        absorb or supply the held throttle's steady-state torque there.
+        """
+        hi = self._setpoint_max_rpm()
+        if dyno_mode != "speed" or engine_mode != "throttle":
+            return 0.0, hi
+        return speed_band_rpm(self.bench.params, throttle_deg, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a(), hi)
+
+    def _setpoint_max_rpm(self) -> float:
+        """The speed set-point's ceiling [rpm]: the overspeed trip, at most 8000 rpm."""
+        trip = self.monitor.limits["overspeed"].trip if "overspeed" in self.monitor.limits else 8000.0
+        return float(min(8000.0, trip))
 
     def command(
         self,
@@ -404,11 +418,15 @@ class LiveSession:
         ranges = self.allowed_ranges()
         # the throttle is held at the speed this command leaves the dyno at (the passage there is a transient)
         speed_rpm = float(self.bench.state[L.S_SPEED_RAD_S]) * RAD_S_TO_RPM
-        sp_lo, sp_hi = ranges["setpoint_rpm"]
-        if setpoint_rpm is not None and new_dyno == "speed" and sp_lo <= setpoint_rpm <= sp_hi:
+        max_rpm = self._setpoint_max_rpm()
+        if setpoint_rpm is not None and new_dyno == "speed" and 0.0 <= setpoint_rpm <= max_rpm:
             speed_rpm = float(setpoint_rpm)
-        if throttle_deg is not None:
+        held_deg = self._throttle.target
+        if throttle_deg is not None:  # the throttle is checked at the new speed, the speed only against the trip
             ranges["throttle_deg"] = self.throttle_range(new_dyno, speed_rpm)
+            ranges["setpoint_rpm"] = (0.0, max_rpm)
+        elif setpoint_rpm is not None:  # the held throttle must fit at the new speed
+            ranges["setpoint_rpm"] = self.setpoint_band_rpm(new_dyno, new_engine, held_deg)
         for name, value in (
             ("throttle_deg", throttle_deg),
             ("setpoint_rpm", setpoint_rpm),
@@ -423,7 +441,16 @@ class LiveSession:
                 if name in ("load_torque_nm", "engine_torque_nm"):
                     where = f" at {self.bench.state[L.S_SPEED_RAD_S] * RAD_S_TO_RPM:.0f} rpm"
                 elif name == "throttle_deg" and new_dyno == "speed":
-                    where = f" at {speed_rpm:.0f} rpm (the torque the dyno holding that speed can absorb)"
+                    where = f" at {speed_rpm:.0f} rpm (the torque the dyno holding that speed can absorb or supply)"
+                elif name == "setpoint_rpm" and lo == hi == max_rpm:
+                    where = f": no speed set-point lets the dyno hold the throttle at {held_deg:.2f} deg steady; move the throttle first"
+                elif name == "setpoint_rpm" and 0.0 <= value <= max_rpm:
+                    where = (
+                        f" with the throttle held at {held_deg:.2f} deg (the torque the dyno holding that speed can absorb"
+                        " or supply); move the throttle first, or in the same command"
+                    )
+                elif name == "setpoint_rpm":
+                    where = " (below the overspeed trip)"
                 raise ConfigError(name, f"{value!r} is outside the allowed range {lo:.1f} to {hi:.1f}{where}")
         unload = self.unload_condition(dyno_mode, load_torque_nm)
         if unload is not None and not confirm:
@@ -593,8 +620,8 @@ class LiveSession:
         self._record("estop", by)
         self._enter_safe("e_stopped", f"emergency stop by {by}", by, dyno_off=True)
 
-    def reset(self, *, by: str = "operator", acknowledge: bool = False) -> None:
-        """From the safe state back to running, once the coast-down is recorded and the alarms acknowledged.
+    def reset(self, *, by: str = "operator", acknowledge: bool = False, at: str | None = None) -> None:
+        """From the safe state back to running, once the coast-down is recorded and the alarms acknowledged (at wall clock ``at``).
 
         The bench resumes bumplessly from the safe state: dyno speed control at the
         present safe setpoint, throttle closed; fuel is restored.  Raises
@@ -606,10 +633,10 @@ class LiveSession:
         if not self.tail_done:
             raise CoastDownPendingError(self.tail_remaining_s, self.config.safe_state.tail_s)
         self._record("reset", by)
-        self._apply_reset(by, at=f"t={self.time_s:.3f} s")
+        self._apply_reset(by, at=at)
 
-    def _apply_reset(self, by: str, at: str) -> None:
-        self.monitor.acknowledge(by, at)
+    def _apply_reset(self, by: str, at: str | None = None) -> None:
+        self.monitor.acknowledge(by, self.time_s, at)
         self.monitor.release_emergency_stops(self.time_s)
         # bumpless: the dyno holds the speed the shaft has now (during the coast-down that is above
         # the safe speed, which the dyno would otherwise brake to at its current limit)
@@ -631,9 +658,9 @@ class LiveSession:
         self.safe_cause, self.safe_detail, self.safe_dyno_off = "", "", False
         self._install_tables()
 
-    def acknowledge(self, *, by: str = "operator", at: str = "") -> list[Alarm]:
-        """Acknowledge every open alarm (who and when go into the alarm list)."""
-        done = self.monitor.acknowledge(by, at or f"t={self.time_s:.3f} s")
+    def acknowledge(self, *, by: str = "operator", at: str | None = None) -> list[Alarm]:
+        """Acknowledge every open alarm: who, the session time and the wall clock ``at`` (if given) go into the alarm list."""
+        done = self.monitor.acknowledge(by, self.time_s, at)
         if done:
             self.events.append(
                 {"time_s": self.time_s, "kind": "acknowledge", "by": by, "message": f"{by} acknowledged {len(done)} alarm(s)"}
@@ -962,7 +989,7 @@ def _apply_logged(session: LiveSession, entry: dict[str, Any]) -> None:
     elif action == "estop":
         session._enter_safe("e_stopped", f"emergency stop by {by}", by, dyno_off=True)
     elif action == "reset":
-        session._apply_reset(by, at=f"t={session.time_s:.3f} s")
+        session._apply_reset(by)
 
 
 def _describe_change(old: LiveCommand, new: LiveCommand) -> str:

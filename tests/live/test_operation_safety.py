@@ -14,6 +14,7 @@ from engine_core.live import CoastDownPendingError, InterlockError, LiveSession,
 from engine_core.live.sequence import SequenceRunner
 from engine_core.live.summaries import LiveSummary
 from engine_core.plant import layout as L
+from engine_core.plant.bench import engine_steady_state
 from engine_core.units import RPM_PER_RAD_S
 
 DT = 1e-3
@@ -69,9 +70,8 @@ def test_a_voltage_clamp_records_the_voltage_the_controller_demanded() -> None:
 def test_a_clamp_still_on_at_the_end_of_the_record_stays_active() -> None:
     s = LiveSession.start(LiveConfig(max_duration_s=60.0, test_limits=[]))
     s.advance(200)
-    s.command(throttle_deg=9.0)  # within what the dyno absorbs at 2000 rpm ...
-    s.command(setpoint_rpm=1000.0)  # ... but not at 1000 rpm (112 Nm less 9 Nm of friction: above 94.5 Nm)
-    s.advance(3000)  # still clamped at the current limit
+    s.command(setpoint_rpm=3700.0)  # a 1700 rpm step: the dyno motors at its current clamp while it accelerates
+    s.advance(60)  # the record ends 60 ms into the step, still clamped
     assert int(s.rows()[-1, L.O_FLAGS]) & L.FLAG_CURRENT_CLAMP
     (current,) = [a for a in s.alarms if a.limit == "current_clamp"]
     assert current.cleared_time_s is None
@@ -227,6 +227,67 @@ def test_the_throttle_offered_at_1000_rpm_held_does_not_trip_the_dyno_current() 
     assert s.allowed_ranges()["throttle_deg"] == (0.0, 74.0)
 
 
+def test_a_setpoint_alone_must_leave_the_held_throttle_within_what_the_dyno_absorbs_there() -> None:
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0))
+    s.advance(200)
+    s.command(throttle_deg=9.0)  # within what the dyno absorbs at 2000 rpm, but 112 Nm at 1000 rpm is above 94.5 Nm
+    lo, hi = s.allowed_ranges()["setpoint_rpm"]
+    # oracle: at the band's low end the held throttle's steady torque less friction is what the dyno may absorb
+    # (98 % of the 449 A trip x Kt = 92.4 Nm), within the 1 rpm rounding (about 0.1 Nm per rpm there)
+    p = s.bench.params
+    absorb_nm = p.dyno.torque_constant_nm_per_a * 0.98 * 449.0
+    tables = s.bench.tables
+    held = engine_steady_state(p, tables, 9.0, lo).engine_torque_nm - p.shaft.friction_nms_per_rad * lo / RPM_PER_RAD_S
+    assert held == pytest.approx(absorb_nm, abs=0.2)
+    assert 1000.0 < lo < 2000.0 < hi <= 6000.0
+    with pytest.raises(ConfigError, match=rf"allowed range {lo:.1f} to {hi:.1f} with the throttle held at 9\.00 deg") as info:
+        s.command(setpoint_rpm=1000.0)
+    assert info.value.field == "setpoint_rpm" and s.demand.setpoint_rpm == 2000.0  # refused: nothing changed
+    s.command(setpoint_rpm=1000.0, throttle_deg=5.0)  # the throttle moved in the same command: bounded at 1000 rpm
+    s.command(setpoint_rpm=lo + 10.0, throttle_deg=9.0)
+    s.advance(5000)  # held at the band's edge for 5 s (after the step's transient): no clamp, no trip
+    held = s.rows()[-3000:]
+    assert s.state == "running" and not np.any(held[:, L.O_FLAGS].astype(int) & (L.FLAG_CURRENT_CLAMP | L.FLAG_VOLTAGE_CLAMP))
+    assert np.abs(held[:, L.O_CURRENT]).max() < 449.0 and held[-1, L.O_SPEED] == pytest.approx(lo + 10.0, abs=5.0)
+
+
+def test_above_the_back_emf_limit_the_throttle_has_a_floor_below_which_the_dyno_cannot_hold_the_speed() -> None:
+    """At 4000 rpm the dyno's back-emf (100.1 V) is above its 96 V bus: it cannot motor, and it brakes at least
+    (100.1 - 96) V / 16.95 mOhm = 242 A, 51 Nm, so a throttle whose torque less friction is below that lets the
+    speed fall whatever the speed loop asks."""
+    at_4000 = {"initial": {"speed_rpm": 4000.0, "throttle_deg": 18.0}, "dyno": {"setpoint_rpm": 4000.0}}
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0, **at_4000))
+    s.advance(200)
+    lo, hi = s.allowed_ranges()["throttle_deg"]
+    p = s.bench.params
+    least_nm = 0.21 * (0.239 * 4000.0 / RPM_PER_RAD_S - 96.0) / 0.01695  # oracle: the minimum brake above
+    held = (
+        engine_steady_state(p, s.bench.tables, lo, 4000.0).engine_torque_nm
+        - p.shaft.friction_nms_per_rad * 4000.0 / RPM_PER_RAD_S
+    )
+    assert held == pytest.approx(least_nm, abs=0.2) and 10.0 < lo < 18.0 < hi
+    with pytest.raises(ConfigError, match=rf"allowed range {lo:.1f} to {hi:.1f} at 4000 rpm") as info:
+        s.command(throttle_deg=0.0)
+    assert info.value.field == "throttle_deg"
+    s.command(throttle_deg=lo + 0.5)
+    s.advance(3000)
+    held = s.rows()[-1000:]
+    assert held[-1, L.O_SPEED] == pytest.approx(4000.0, abs=5.0) and not np.any(
+        held[:, L.O_FLAGS].astype(int) & L.FLAG_VOLTAGE_CLAMP
+    )
+    # oracle, the premise: started below the floor the speed loop clamps at the bus voltage and the speed falls
+    below = LiveSession.start(
+        LiveConfig(max_duration_s=60.0, test_limits=[], **{**at_4000, "initial": {"speed_rpm": 4000.0, "throttle_deg": lo - 2.0}})
+    )
+    rows = below.advance(3000)
+    assert (
+        np.any(rows[:, L.O_FLAGS].astype(int) & L.FLAG_VOLTAGE_CLAMP) and rows[-1, L.O_SPEED] < 3980.0
+    )  # it settles where the back-emf brake matches the torque
+    # with the throttle closed the speed set-point's band ends below the back-emf limit (3836 rpm)
+    s.command(setpoint_rpm=3000.0, throttle_deg=0.0)
+    assert 3000.0 < s.allowed_ranges()["setpoint_rpm"][1] < 3836.0
+
+
 def test_a_sequence_step_outside_the_allowed_range_aborts_the_sequence_and_keeps_the_demand() -> None:
     steps = [
         SequenceStep(label="idle", setpoint_rpm=2000.0, throttle_deg=5.0, dwell_s=0.5),
@@ -249,8 +310,8 @@ def test_an_emergency_stop_is_an_alarm_row_acknowledged_and_cleared_like_a_trip(
     assert row.value == pytest.approx(s.rows()[-1, L.O_SPEED_MEAS])  # the speed it was pressed at
     assert row.cleared_time_s is None and row.acknowledged_by is None
     s.advance(1000)
-    assert [a.limit for a in s.acknowledge(by="carol", at="t")] == ["emergency_stop"]
-    assert (row.acknowledged_by, row.acknowledged_at) == ("carol", "t")
+    assert [a.limit for a in s.acknowledge(by="carol", at="2026-12-25T05:00:00")] == ["emergency_stop"]
+    assert (row.acknowledged_by, row.acknowledged_time_s, row.acknowledged_at) == ("carol", s.time_s, "2026-12-25T05:00:00")
     s.reset(by="carol", acknowledge=True)
     assert row.cleared_time_s == pytest.approx(s.transitions[-1].time_s)  # released by the reset
     again = replay(s.config, s.log, until_step=s.step)

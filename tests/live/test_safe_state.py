@@ -59,7 +59,7 @@ def test_a_dyno_trip_leaves_the_dyno_off() -> None:
     )
     s = LiveSession.start(cfg)
     s.advance(200)
-    s.command(setpoint_rpm=1000.0)  # 5 deg at 1000 rpm: the dyno absorbs ~85 Nm, about 400 A, far above 150 A
+    s.command(setpoint_rpm=3000.0)  # a 1000 rpm step: the dyno motors at its 450 A clamp, far above 150 A, for 0.1 s
     s.advance(3000)
     assert s.state == "safe" and s.safe_dyno_off
     rows = s.rows()

@@ -101,11 +101,12 @@ def test_a_live_command_and_a_limit_edit_cannot_loosen_a_rig_limit(rig_client: T
         "rig_dyno_current_a = 400 A",
     )
     # tightening is fine, is logged, and shows in the state
-    ok = c.put(f"/api/runs/{rid}/limits", json={"name": "overspeed", "warning": 3800, "trip": 4000, "delay_s": 0.01}, headers=hdr)
+    ok = c.put(f"/api/runs/{rid}/limits", json={"name": "overspeed", "warning": 3400, "trip": 3600, "delay_s": 0.01}, headers=hdr)
     assert ok.status_code == 200, ok.text
     over = next(lim for lim in ok.json()["limits"] if lim["name"] == "overspeed")
-    assert (over["trip"], over["delay_s"], over["rig_limit"]) == (4000.0, 0.01, 5000.0)
-    assert ok.json()["ranges"]["setpoint_rpm"]["max"] == 4000.0  # the setpoint range follows the tightened trip
+    assert (over["trip"], over["delay_s"], over["rig_limit"]) == (3600.0, 0.01, 5000.0)
+    # the setpoint range follows the tightened trip (below the 3757 rpm where the dyno stops holding 5 deg)
+    assert ok.json()["ranges"]["setpoint_rpm"]["max"] == 3600.0
     # without the lease: refused
     assert c.put(f"/api/runs/{rid}/limits", json={"name": "overspeed", "warning": 3000, "trip": 3500}).status_code == 409
     c.post(f"/api/runs/{rid}/stop", headers=hdr)
@@ -139,7 +140,7 @@ def test_load_range_is_the_dyno_envelope_at_the_present_speed(client: TestClient
             client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": above}, headers=hdr),
             "throttle_deg",
             "outside the allowed range 0.0 to ",
-            " rpm (the torque the dyno holding that speed can absorb)",
+            " rpm (the torque the dyno holding that speed can absorb or supply)",
         )
     assert client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": thr["max"] - 0.05}, headers=hdr).status_code == 200
     assert client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 6.0}, headers=hdr).status_code == 200

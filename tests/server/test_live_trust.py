@@ -80,10 +80,12 @@ def test_reset_is_refused_until_the_tail_is_recorded_and_the_underspeed_limit_ke
 
 def test_clamp_episodes_clear_in_the_alarm_list_and_the_stored_run(live_server: str) -> None:
     with httpx.Client(base_url=live_server, timeout=30) as http:
-        rid, hdr = start(http, test_limits=[])
-        # 9 deg is within what the dyno absorbs at 2000 rpm, not at 1000 rpm: it holds 1000 rpm at its current clamp
-        assert http.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 9.0}, headers=hdr).status_code == 200
-        assert http.post(f"/api/runs/{rid}/commands", json={"setpoint_rpm": 1000.0}, headers=hdr).status_code == 200
+        # 9 deg at 1000 rpm is more than the dyno absorbs: it holds the speed at its current clamp.  A command
+        # cannot ask for that (the throttle's and the setpoint's ranges refuse it), a start document still can
+        at_1000 = {"initial": {"speed_rpm": 1000.0, "throttle_deg": 9.0}, "dyno": {"setpoint_rpm": 1000.0}}
+        rid, hdr = start(http, test_limits=[], **at_1000)
+        refused = http.post(f"/api/runs/{rid}/commands", json={"throttle_deg": 9.5}, headers=hdr)
+        assert refused.status_code == 422 and refused.json()["error"]["field"] == "throttle_deg", refused.text
         wait_for(lambda: {a["limit"] for a in live(http, rid)["alarms"]} >= {"current_clamp"}, what="the current clamp")
         clamp = next(a for a in live(http, rid)["alarms"] if a["limit"] == "current_clamp")
         assert clamp["level"] == "clamp" and clamp["cleared_time_s"] is None  # active while clamped

@@ -244,11 +244,12 @@ def test_trip_alarm_list_coast_down_acknowledge_and_reset(page_and_errors, wide_
         # the coast-down keeps recording: the speed falls below the trip level while still in the safe state
         page.wait_for_function("window.stats.speed !== null && window.stats.speed < 2000", timeout=TIMEOUT_MS)
         assert_no_sideways_scroll(page, "#alarm-list")  # the alarm list wraps its cells, at 1280 too
-        # acknowledged by whom at what time of day (the full timestamp is the cell's title): still no sideways scrolling
+        # acknowledged by whom at what session time, as the list's other times (the wall clock is the cell's title):
+        # still no sideways scrolling
         page.click("#alarm-ack")
         ack = page.locator("#alarm-list tbody tr").first.locator("td").last
-        expect(ack).to_have_text(re.compile(r"^local \d\d:\d\d:\d\d$"))
-        expect(ack).to_have_attribute("title", re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d"))
+        expect(ack).to_have_text(re.compile(r"^local at \d+\.\d{3} s$"))
+        expect(ack).to_have_attribute("title", re.compile(r"^acknowledged .* \(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00\)$"))
         assert_no_sideways_scroll(page, "#alarm-list")
         shot(page, screenshots, f"bench-alarms-{suffix}")
         page.click("#live-reset")  # enabled once the coast-down tail is recorded (10 s at 4x: 2.5 s)

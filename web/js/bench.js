@@ -4,7 +4,8 @@ import {
   el,
   $,
   fmt,
-  fmtClock,
+  ackText,
+  ackTitle,
   fmtDate,
   buildForm,
   field,
@@ -941,10 +942,11 @@ function renderLive(root) {
     load._input.max = lr.max;
     const sr = ls.ranges.setpoint_rpm,
       tr = ls.ranges.throttle_deg;
-    setpointRange.textContent = `allowed ${fmt(sr.min, 0)} … ${fmt(sr.max, 0)} rpm (below the overspeed trip)`;
+    const held = ls.demand.dyno_mode === "speed" && ls.demand.engine_mode === "throttle";
+    setpointRange.textContent = `allowed ${fmt(sr.min, 0)} … ${fmt(sr.max, 0)} rpm (${held ? `where the dyno holds the throttle's ${fmt(ls.demand.throttle_deg, 1)}°, ` : ""}below the overspeed trip)`;
     setpoint._input.min = sr.min;
     setpoint._input.max = sr.max;
-    thrRange.textContent = `allowed ${fmt(tr.min, 1)} … ${fmt(tr.max, 1)} deg at ${fmt(ls.readouts.speed_rpm ?? 0, 0)} rpm`;
+    thrRange.textContent = `allowed ${fmt(tr.min, 1)} … ${fmt(tr.max, 1)} deg at ${fmt(ls.readouts.speed_rpm ?? 0, 0)} rpm${held ? " (what the dyno holding the speed absorbs)" : ""}`;
     thr._input.min = slider.min = tr.min;
     thr._input.max = slider.max = tr.max;
     sliderMin.textContent = fmt(tr.min, 0);
@@ -977,10 +979,7 @@ function renderLive(root) {
             el("td", { text: x.limit_value === null ? `— (by ${x.by})` : `${x.limit_value} ${x.unit}` }),
             el("td", { text: x.reaction }),
             el("td", { text: x.cleared_time_s === null ? "active" : fmt(x.cleared_time_s, 3) }),
-            el("td", {
-              text: x.acknowledged_by ? `${x.acknowledged_by} ${fmtClock(x.acknowledged_at)}` : "—",
-              title: x.acknowledged_at ?? undefined, // the full timestamp
-            }),
+            el("td", { text: ackText(x), title: ackTitle(x) }),
           ),
         ),
     );

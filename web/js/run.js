@@ -1,7 +1,7 @@
 // Run view: status, progress + cancel while running (stream), summary, events, plots, annotation, export, rerun, delete.
 // A running live session gets Stop / Emergency stop / Open in console instead of Cancel and Rerun; an ended one's Rerun replays it.
 import { api, openStream } from "./api.js";
-import { el, fmt, fmtDate, statusBadge, warningBadge, progressBar, table, humanize, toast } from "./ui.js";
+import { el, fmt, fmtDate, statusBadge, warningBadge, progressBar, table, humanize, toast, ackText, ackTitle } from "./ui.js";
 import { plotChannels, loadPlotly, niceName, units, StripChart } from "./charts.js";
 import { setStatus } from "./app.js";
 import { STUDY_KINDS, renderStudy } from "./studies.js";
@@ -367,7 +367,7 @@ export async function renderRun(root, id) {
                       a.limit_value === null ? `— (by ${a.by})` : `${a.limit_value} ${a.unit}`,
                       a.reaction,
                       a.cleared_time_s === null ? "—" : fmt(a.cleared_time_s, 3),
-                      a.acknowledged_by ? `${a.acknowledged_by} ${a.acknowledged_at}` : "—",
+                      el("span", { text: ackText(a), title: ackTitle(a) }),
                     ]),
                     { cls: "alarm-tbl" },
                   ),

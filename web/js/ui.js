@@ -39,12 +39,20 @@ export function fmtSig(v, digits = 3) {
   return v.toFixed(Math.max(0, decimals));
 }
 
-/** The local time of day of an ISO timestamp ("14:03:27"), for dense tables; text that is no timestamp is returned as it is. */
-export function fmtClock(iso) {
-  if (!iso) return "—";
-  const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : iso + "Z");
-  if (Number.isNaN(d.getTime())) return iso;
-  return d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit", second: "2-digit", hour12: false });
+/** An alarm's acknowledgement as the alarm lists show it: who, at what session time [s] (as the list's other times). */
+export function ackText(a) {
+  if (!a.acknowledged_by) return "—";
+  const t = a.acknowledged_time_s;
+  // a run stored before the session time was kept has only its "at" (a wall clock, or "t=… s" from a reset)
+  return t === null || t === undefined
+    ? `${a.acknowledged_by} ${a.acknowledged_at ?? ""}`.trim()
+    : `${a.acknowledged_by} at ${fmt(t, 3)} s`;
+}
+
+/** The wall clock an alarm was acknowledged at, for the cell's title (none in a batch run). */
+export function ackTitle(a) {
+  if (a.acknowledged_time_s === null || a.acknowledged_time_s === undefined || !a.acknowledged_at) return undefined;
+  return `acknowledged ${fmtDate(a.acknowledged_at)} (${a.acknowledged_at})`;
 }
 
 export function fmtDate(iso) {
