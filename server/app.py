@@ -16,6 +16,7 @@ from contextlib import asynccontextmanager
 from http import HTTPStatus
 from typing import Any
 
+import anyio
 import anyio.to_thread
 import pydantic
 from fastapi import Depends, FastAPI
@@ -75,6 +76,9 @@ sends JSON text messages:
 
 #: Room for the multipart framing and form fields around an uploaded file [bytes].
 UPLOAD_FORM_OVERHEAD_BYTES = 1 << 20
+#: Threads of the streams' own blocking work (the run's status at hello, the credential re-check), apart
+#: from the API's, so a stream never waits behind queued requests for a thread.
+STREAM_THREADS = 4
 #: GIL switch interval of the server process [s] (CPython's default is 5 ms).
 GIL_SWITCH_INTERVAL_S = 0.001
 
@@ -269,7 +273,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # Threads that release the GIL around I/O (a POST's SQLite write, the job dispatcher) wait up
         # to one switch interval to get it back from the busy event loop; 1 ms instead of 5 ms.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
+        # few threads: each one more contends for the GIL with this loop, which parses every request and
+        # sends every stream frame (at 40, anyio's default, 50 busy clients held watchers to 3 frames/s)
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
+        app.state.stream_threads = anyio.CapacityLimiter(STREAM_THREADS)
         check_can_start(settings, identity)
         if service.replicas is None:  # SQLite: one server per data dir, so whatever is active was ours
             lock.acquire()  # (raises naming the holder); PostgreSQL replicas share the directory

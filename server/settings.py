@@ -31,10 +31,13 @@ class Settings(BaseSettings):
 
     max_workers: int = Field(default=2, ge=1, le=64, description="simulation worker processes")
     api_threads: int = Field(
-        default=40,
+        default=2,
         ge=1,
         le=256,
-        description="threads that run the API's blocking work (database queries, files) at once; more wait their turn",
+        description=(
+            "threads that run the API's blocking work (database queries, files) at once; more wait their turn "
+            "(each thread more contends for the GIL with the event loop that streams: see bench/bench_server.py)"
+        ),
     )
     dask_scheduler: str = Field(
         default="",

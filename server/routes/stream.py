@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
+import anyio.to_thread
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
-from starlette.concurrency import run_in_threadpool
 
 from engine_core import CHANNEL_UNITS, CHANNELS
 from server.connlimits import stream_slot
@@ -60,7 +62,7 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
     try:
         if sub is None:
             try:
-                run = await run_in_threadpool(service.history.get, run_id)
+                run = await _off_loop(websocket, service.history.get, run_id)
             except ApiError as exc:
                 await _error_close(websocket, exc.status, exc.code, exc.message, exc.field)
                 return
@@ -69,7 +71,7 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
             await websocket.send_text(json.dumps(stream_message("end", status=run.status)))
             await websocket.close()
             return
-        status = (await run_in_threadpool(service.history.get, run_id)).status  # queued or running: the stored truth
+        status = (await _off_loop(websocket, service.history.get, run_id)).status  # queued or running: the stored truth
         await websocket.send_text(json.dumps(stream_message("hello", run_id=run_id, status=status, units=_units(names))))
         receiver = asyncio.create_task(_drain(websocket))
         loop = asyncio.get_running_loop()
@@ -79,7 +81,7 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
         try:
             while not receiver.done():
                 if check_s is not None and loop.time() >= next_check:
-                    refused = await run_in_threadpool(_refused, websocket)
+                    refused = await _off_loop(websocket, _refused, websocket)
                     if refused is not None:
                         await _error_close(websocket, refused.status, refused.code, refused.message, refused.field)
                         return
@@ -116,6 +118,15 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
     finally:
         if sub is not None:
             hub.unsubscribe(run_id, sub)
+
+
+_T = TypeVar("_T")
+
+
+async def _off_loop(websocket: WebSocket, fn: Callable[..., _T], *args: Any) -> _T:
+    """``fn(*args)`` in one of the streams' own threads (``app.state.stream_threads``), not behind the API's queue."""
+    result: _T = await anyio.to_thread.run_sync(functools.partial(fn, *args), limiter=websocket.app.state.stream_threads)
+    return result
 
 
 def _refused(websocket: WebSocket) -> ApiError | None:

@@ -37,6 +37,7 @@ def test_parallel_live_session_posts_never_exceed_the_quota(
         live_unattended_stop_s=0.0,
         max_live_sessions=16,  # the server-wide cap is not what stops them
         quota_live_sessions=QUOTA,
+        api_threads=N_PARALLEL,  # all of them in their handlers at once (the default runs 2)
         retry_after_s=3,
     )
     # every request passes the early (unlocked) check together, as parallel requests do on a busy server:
@@ -79,7 +80,9 @@ def test_parallel_live_session_posts_never_exceed_the_quota(
 def test_parallel_dataset_uploads_never_exceed_the_stored_bytes_quota(
     tmp_path: Path, database_url: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    settings = Settings(data_dir=tmp_path / "d", database_url=database_url, auth="on", max_workers=1, warm_up=False)
+    settings = Settings(
+        data_dir=tmp_path / "d", database_url=database_url, auth="on", max_workers=1, warm_up=False, api_threads=N_PARALLEL
+    )
     body = b"time_s,x\n" + b"".join(f"{i / 10},{i}\n".encode() for i in range(50))
     # every upload passes the early (unlocked) check and parses its file before any of them is stored:
     # the barrier holds each one there until all have, so only the locked check at the insert can refuse

@@ -193,6 +193,7 @@ def test_parallel_failed_logins_check_exactly_the_throttles_limit_of_passwords(t
         warm_up=False,
         login_max_failed_attempts=limit if per_user else 1000,
         login_max_address_failed_attempts=1000 if per_user else limit,
+        api_threads=N_PARALLEL_LOGINS,  # every login in its handler at once (the default runs 2)
     )
     app = create_app(settings)
     add_users(app, {"alice": "engineer", "admin": "admin"})
