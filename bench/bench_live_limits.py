@@ -35,7 +35,7 @@ def reaction(reaction_kind: str, delay_s: float) -> tuple[int, int, int]:
     )
     s = LiveSession.start(cfg)
     s.advance(500)
-    s.command(dyno_mode="torque", load_torque_nm=0.0, throttle_deg=30.0)
+    s.command(dyno_mode="torque", load_torque_nm=0.0, throttle_deg=30.0, confirm=True)  # unloading is the point
     while s.state == "running" and s.time_s < 30:
         s.advance(97)
     rows = s.rows()

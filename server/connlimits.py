@@ -30,12 +30,10 @@ from collections import Counter
 from collections.abc import AsyncIterator
 from typing import Any
 
-from fastapi import Depends
-from fastapi.exceptions import WebSocketException
-from starlette.requests import HTTPConnection
+from fastapi import Depends, WebSocket
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
-from server.errors import error_body
+from server.errors import TooManyRequests, error_body, websocket_refusal
 from server.hardening import SECURITY_HEADERS
 from server.principal import current_principal
 
@@ -215,12 +213,12 @@ class StreamSlots:
             return sum(self._per_user.values())
 
 
-async def _stream_slot(conn: HTTPConnection) -> AsyncIterator[None]:
+async def _stream_slot(conn: WebSocket) -> AsyncIterator[None]:
     slots: StreamSlots = conn.app.state.stream_slots
     user = current_principal().username
     refused = slots.acquire(user)
     if refused:
-        raise WebSocketException(code=4429, reason=refused[:120])
+        raise await websocket_refusal(conn, TooManyRequests.status, TooManyRequests.code, refused, None)
     try:
         yield
     finally:

@@ -1,25 +1,44 @@
-"""Domain errors and their one mapping to HTTP.
+"""Domain errors and their one mapping to HTTP (and to a WebSocket's close).
 
 Every error response has the body ``{"error": {"status", "code", "message", "field"}}``.
-:func:`install_error_handlers` is the only place that turns exceptions into responses.
+:func:`install_error_handlers` is the only place that turns exceptions into responses;
+:func:`websocket_refusal` is how a WebSocket gets the same body before it is closed.
 """
 
 from __future__ import annotations
 
 import errno
+import json
 import logging
 import sqlite3
 from typing import Any
 
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
+from fastapi import FastAPI, Request, WebSocket
+from fastapi.exceptions import RequestValidationError, WebSocketException
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.websockets import WebSocketState
 
 from engine_core import ConfigError, DatasetError, DatasetTooLarge, EngineCoreError
 
 log = logging.getLogger(__name__)
+
+
+async def websocket_refusal(websocket: WebSocket, status: int, code: str, message: str, field: str | None) -> WebSocketException:
+    """Refuse a WebSocket: accept it if not yet, send the ``error`` message, and return the close (4000 + ``status``).
+
+    A socket refused before its handshake completes reaches a client only as a bare HTTP 403 without
+    a reason; accepted first, it gets the error body and the close code the stream documents.  Raise
+    the result from a dependency (FastAPI closes with it), or close with its code and reason.
+    """
+    from server.stream_messages import message as stream_message  # the catalogue imports nothing of this module
+
+    if websocket.client_state == WebSocketState.CONNECTING:
+        await websocket.accept()
+    body = stream_message("error", error={"status": status, "code": code, "message": message, "field": field})
+    await websocket.send_text(json.dumps(body))
+    return WebSocketException(code=4000 + status, reason=message.encode()[:123].decode(errors="ignore"))
 
 
 class ApiError(Exception):

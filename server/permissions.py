@@ -25,14 +25,13 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
 
-from fastapi import Depends
-from fastapi.exceptions import WebSocketException
+from fastapi import Depends, WebSocket
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
 
 from server import audit as audit_log
 from server.db import DatasetRow, RunRow
-from server.errors import ApiError, Forbidden, TooManyRequests, Unauthorized
+from server.errors import ApiError, Forbidden, TooManyRequests, Unauthorized, websocket_refusal
 from server.principal import LOCAL_USER, ROLE_RANK, Principal, set_principal
 from server.quotas import check_active_runs, check_stored_bytes
 from server.settings import Settings
@@ -126,12 +125,6 @@ def _quota_check(conn: HTTPConnection, principal: Principal, quotas: tuple[str, 
         QUOTA_CHECKS[name](db, settings, principal.username)
 
 
-def _refuse(conn: HTTPConnection, exc: ApiError) -> Exception:
-    if conn.scope["type"] == "websocket":
-        return WebSocketException(code=4000 + exc.status, reason=exc.message[:120])
-    return exc
-
-
 def is_audited_refusal(exc: BaseException) -> bool:
     """A 403, or a 429 of a per-user quota (``field`` names its ``quota_*`` setting; a login throttle is not one)."""
     if isinstance(exc, Forbidden):
@@ -191,7 +184,9 @@ def require(
         except ApiError as exc:
             if is_audited_refusal(exc) and audit is not None and conn.scope["type"] == "http":
                 await run_in_threadpool(_record_refusal, conn, who, audit, exc)
-            raise _refuse(conn, exc) from exc
+            if isinstance(conn, WebSocket):  # accepted, told why, then closed 4000 + status (not a bare HTTP 403)
+                raise await websocket_refusal(conn, exc.status, exc.code, exc.message, exc.field) from exc
+            raise
         set_principal(principal)
         if permission.audit is None or conn.scope["type"] != "http":
             yield principal

@@ -30,7 +30,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from engine_core import CHANNEL_UNITS, CHANNELS
 from server.connlimits import stream_slot
-from server.errors import ApiError, Unauthorized
+from server.errors import ApiError, Unauthorized, websocket_refusal
 from server.permissions import authenticate, require
 from server.query_params import unknown_query
 from server.services import RunService
@@ -150,14 +150,8 @@ async def _drain(websocket: WebSocket) -> None:
 
 
 async def _error_close(websocket: WebSocket, status: int, code: str, message: str, field: str | None) -> None:
-    body = stream_message("error", error={"status": status, "code": code, "message": message, "field": field})
-    await websocket.send_text(json.dumps(body))
-    await websocket.close(code=4000 + status, reason=_close_reason(message))
-
-
-def _close_reason(message: str) -> str:
-    """``message`` cut to the 123 bytes a close frame's reason may hold (UTF-8)."""
-    return message.encode()[:123].decode(errors="ignore")
+    refusal = await websocket_refusal(websocket, status, code, message, field)
+    await websocket.close(code=refusal.code, reason=refusal.reason)
 
 
 def _units(names: list[str]) -> dict[str, str]:

@@ -173,10 +173,12 @@ def test_websocket_matrix_every_cell(world: tuple[TestClient, dict[str, list[Cal
                 pytest.raises(WebSocketDisconnect) as exc,
                 client.websocket_connect("/api/runs/nope/stream", headers=caller.ws_headers()) as ws,
             ):
-                msg = ws.receive_json()  # allowed through: the stream's own 404 for an unknown run
-                assert msg["type"] == "error" and msg["error"]["status"] == 404
+                # allowed through: the stream's own 404 for an unknown run; refused: the 401, as the REST body
+                status = 401 if who == "anonymous" else 404
+                msg = ws.receive_json()
+                assert msg["type"] == "error" and msg["error"]["status"] == status, (who, caller.via, msg)
                 ws.receive_json()
-            assert exc.value.code == (4401 if who == "anonymous" else 4404), (who, caller.via)
+            assert exc.value.code == 4000 + status, (who, caller.via)
 
 
 def test_revoked_token_fails_at_once_and_tokens_never_exceed_their_owner(

@@ -8,6 +8,7 @@ runs the real CLI in a subprocess.  Each test checks behaviour (refused, closed,
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import socket
@@ -46,6 +47,16 @@ def capped(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
         yield c
 
 
+def refused_stream(client: TestClient, url: str, headers: dict[str, str]) -> str:
+    """Open a stream that is over a cap: its ``error`` message (429), then close 4429; returns the close reason."""
+    with pytest.raises(WebSocketDisconnect) as exc, client.websocket_connect(url, headers=headers) as ws:
+        msg = ws.receive_json()
+        assert msg["type"] == "error" and msg["error"]["status"] == 429, msg
+        ws.receive_json()
+    assert exc.value.code == 4429 and exc.value.reason == msg["error"]["message"][:123]
+    return exc.value.reason
+
+
 def test_websocket_streams_are_capped_per_user_and_in_total(capped: TestClient) -> None:
     op1, op2 = login(capped, "op1", "operator"), login(capped, "op2", "operator")
     rid = op1.request(capped, "POST", "/api/runs", json={"kind": "live"}).json()["id"]
@@ -54,14 +65,10 @@ def test_websocket_streams_are_capped_per_user_and_in_total(capped: TestClient) 
         for _ in range(2):
             ws = stack.enter_context(capped.websocket_connect(url, headers=op1.ws_headers()))
             assert ws.receive_json()["type"] == "hello"
-        with pytest.raises(WebSocketDisconnect) as exc, capped.websocket_connect(url, headers=op1.ws_headers()):
-            pass
-        assert exc.value.code == 4429 and "ws_max_user_connections" in (exc.value.reason or "")
+        assert "ws_max_user_connections" in refused_stream(capped, url, op1.ws_headers())
         ws = stack.enter_context(capped.websocket_connect(url, headers=op2.ws_headers()))
         assert ws.receive_json()["type"] == "hello"
-        with pytest.raises(WebSocketDisconnect) as exc, capped.websocket_connect(url, headers=op2.ws_headers()):
-            pass
-        assert exc.value.code == 4429 and "ws_max_connections" in (exc.value.reason or "")
+        assert "ws_max_connections" in refused_stream(capped, url, op2.ws_headers())
         assert capped.app.state.stream_slots.open_count() == 3  # type: ignore[attr-defined]
     # closed sockets give their slots back
     deadline = time.monotonic() + 5
@@ -334,3 +341,25 @@ def test_the_served_app_believes_no_forwarded_address_unless_told(tmp_path: Path
         assert httpx.post(login, json=right).status_code == 429  # throttled
         spoofed = httpx.post(login, json=right, headers={"X-Forwarded-For": "1.2.3.4"})
         assert spoofed.status_code == 429, spoofed.text  # still the same address: still throttled
+
+
+def test_a_refused_stream_is_accepted_told_why_and_closed_4401_over_a_real_server(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Refused by its dependency before the handshake, uvicorn answered a bare HTTP 403 with no reason; the
+    stream now accepts, sends the ``error`` message (the REST body) and closes 4000 + status, as documented."""
+    from websockets.exceptions import ConnectionClosedError
+    from websockets.sync.client import connect
+
+    from server.cli import main
+
+    monkeypatch.setattr(sys, "stdin", io.StringIO("the-right-password-1\n"))
+    assert main(["users", "add", "root1", "--role", "admin", "--password-stdin", "--data-dir", str(tmp_path)]) == 0
+    with _served(tmp_path, {"ENGINEBENCH_AUTH": "on"}) as (base, _):
+        with connect(base.replace("http://", "ws://") + "/api/runs/nope/stream", open_timeout=10) as ws:
+            error = json.loads(ws.recv(timeout=10))
+            with pytest.raises(ConnectionClosedError) as closed:
+                ws.recv(timeout=10)
+        assert error["type"] == "error" and error["error"]["status"] == 401 and error["error"]["field"] == "Authorization"
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 4401
+        assert "authentication required" in closed.value.rcvd.reason
