@@ -48,6 +48,7 @@ from server.cursor import decode_cursor, encode_cursor
 from server.db import Database, DatasetRow, utcnow
 from server.errors import NotFound, Unprocessable
 from server.principal import current_principal
+from server.query_params import split_channels
 from server.quotas import admit_stored_bytes
 from server.schemas import ChannelInfo
 from server.services import RunService
@@ -434,7 +435,7 @@ def _parse_channels(channels: str | None, available: list[str]) -> list[str] | N
     """The requested channel names (``None``: all), checked against the dataset's; ``time_s`` is always sent."""
     if not channels:
         return None
-    names = [c.strip() for c in channels.split(",") if c.strip()]
+    names = split_channels(channels)
     unknown = [n for n in names if n not in available and n != "time_s"]
     if unknown:
         raise Unprocessable(

@@ -19,6 +19,7 @@ from server import schemas as S
 from server.db import ACTIVE_STATUSES, RunRow
 from server.decimate import minmax_decimate, window
 from server.errors import Conflict, NotFound, SignalsDamaged, Unprocessable, WrongKind
+from server.query_params import split_channels
 from server.run_context import RunContext
 from server.storage import SignalsUnreadable, channel_units
 
@@ -244,7 +245,7 @@ def _parse_channels(channels: str | None, data: dict[str, np.ndarray]) -> list[s
     available = [n for n in data if n != "time_s"] if data else [n for n, _ in CHANNELS]
     if not channels:
         return available
-    names = [c.strip() for c in channels.split(",") if c.strip()]
+    names = split_channels(channels)
     known = set(available) if data else set(CHANNEL_UNITS)
     unknown = [n for n in names if n not in known and n != "time_s"]
     if unknown:

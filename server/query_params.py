@@ -1,4 +1,5 @@
-"""Unknown query parameters are refused (422 naming the parameter and the allowed ones), on every route.
+"""Query parameters: unknown ones are refused (422 naming the parameter and the allowed ones), on every route;
+a ``channels=a,b`` list is split in one way everywhere (:func:`split_channels`).
 
 One app-wide dependency (:func:`refuse_unknown_query`, installed by the app factory) reads the matched
 HTTP route's declared query parameters, its dependencies' included, so a misspelt ``?start_s=`` on a
@@ -53,3 +54,13 @@ async def refuse_unknown_query(conn: HTTPConnection) -> None:
     """Dependency: raise :func:`unknown_query`'s 422 on an HTTP request (a WebSocket route checks after accepting)."""
     if conn.scope["type"] == "http" and (refused := unknown_query(conn)) is not None:
         raise refused
+
+
+def split_channels(channels: str) -> list[str]:
+    """The names in a ``channels=a,b`` parameter, stripped; a 422 (``field`` channels) when it names none (``,``)."""
+    names = [c.strip() for c in channels.split(",") if c.strip()]
+    if not names:
+        raise Unprocessable(
+            f"channels {channels!r} names no channel: give a comma-separated list, or leave it out for all", field="channels"
+        )
+    return names

@@ -32,7 +32,7 @@ from engine_core import CHANNEL_UNITS, CHANNELS
 from server.connlimits import stream_slot
 from server.errors import ApiError, Unauthorized, websocket_refusal
 from server.permissions import authenticate, require
-from server.query_params import unknown_query
+from server.query_params import split_channels, unknown_query
 from server.services import RunService
 from server.stream_messages import message as stream_message
 
@@ -49,7 +49,11 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
         return
     names = [n for n, _ in CHANNELS if n != "time_s"]
     if channels:
-        names = [c.strip() for c in channels.split(",") if c.strip() and c.strip() != "time_s"]
+        try:
+            names = [n for n in split_channels(channels) if n != "time_s"]
+        except ApiError as exc:
+            await _error_close(websocket, exc.status, exc.code, exc.message, exc.field)
+            return
         unknown = [n for n in names if n not in CHANNEL_UNITS]
         if unknown:
             known = ", ".join(n for n, _ in CHANNELS if n != "time_s")  # as the signals endpoints list them

@@ -196,11 +196,11 @@ def test_the_stream_refuses_an_unknown_query_parameter_as_it_refuses_an_unknown_
     rid = _bench(http)
     base = server[0].replace("http://", "ws://") + f"/api/runs/{rid}/stream"
     closes = {}
-    for query, field in (("channel=speed_rpm", "channel"), ("channels=speed", "channels")):
+    for query, field in (("channel=speed_rpm", "channel"), ("channels=speed", "channels"), ("channels=,", "channels,")):
         with connect(f"{base}?{query}", open_timeout=10) as ws:
             msg = json.loads(ws.recv(timeout=10))
             assert msg["type"] == "error" and msg["error"]["status"] == 422 and msg["error"]["code"] == "invalid", msg
-            assert msg["error"]["field"] == field, msg
+            assert msg["error"]["field"] == field.rstrip(","), msg
             with pytest.raises(ConnectionClosed):
                 ws.recv(timeout=10)
             closes[field] = (ws.close_code, ws.close_reason, msg["error"]["message"])
@@ -211,6 +211,10 @@ def test_the_stream_refuses_an_unknown_query_parameter_as_it_refuses_an_unknown_
     )
     # an unknown channel's error lists the channels there are, as the signals endpoints do
     assert closes["channels"][2].startswith("unknown channel(s) speed; the stream has: speed_rpm, "), closes["channels"]
+    # a list that names no channel is refused too (it sent every channel's frames, as if none were asked)
+    assert closes["channels,"][0] == 4422 and closes["channels,"][2].startswith("channels ',' names no channel")
+    err = _error(http.get(f"/api/runs/{rid}/signals", params={"channels": " , "}), 422)
+    assert err["field"] == "channels" and "names no channel" in err["message"], err
     with connect(f"{base}?channels=speed_rpm", open_timeout=10) as ws:  # the declared one is still taken
         assert json.loads(ws.recv(timeout=10))["type"] == "hello"
 

@@ -399,3 +399,5 @@ def test_dataset_signals_take_a_channels_filter_as_a_runs_do(client: TestClient)
     assert bad.json()["error"]["field"] == "channels" and bad.json()["error"]["message"] == (
         "unknown channel(s) torque; this dataset has: u, y"
     )
+    none = client.get(f"/api/datasets/{dataset_id}/signals", params={"channels": ","})
+    assert none.status_code == 422 and none.json()["error"]["field"] == "channels", none.text
