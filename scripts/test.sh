@@ -49,4 +49,5 @@ ruff format --check .
 npm ci --prefix scripts/js --no-audit --no-fund --silent
 scripts/js/node_modules/.bin/prettier --config scripts/js/.prettierrc.json --check "web/js/**/*.js"
 python -m mypy engine_core server
-python -m pytest "$@"
+# two test processes (ENGINEBENCH_TEST_WORKERS; 0 = one, in this process), each taking whole files
+python -m pytest -n "${ENGINEBENCH_TEST_WORKERS:-2}" --dist loadfile "$@"
