@@ -47,7 +47,7 @@ function outOfRange({ min = -Infinity, max = Infinity, minExclusive, maxExclusiv
 }
 
 /** The bench's mode pairs, "dyno/engine" (engine_core.config.MODE_PAIRS). */
-const MODE_PAIRS = {
+export const MODE_PAIRS = {
   "speed/throttle": "n/α",
   "torque/throttle": "T/α",
   "off/throttle": "off/α",
