@@ -25,6 +25,7 @@ without a row (a flood of them would otherwise bury the real entries and fill th
 from __future__ import annotations
 
 import logging
+import time
 from urllib.parse import urlsplit
 
 from starlette.concurrency import run_in_threadpool
@@ -33,7 +34,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from server import audit
 from server.db import Database
 from server.errors import error_response
-from server.throttle import Throttle
+from server.throttle import THROTTLE_WINDOW_S, Throttle
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,24 @@ class OriginGuard:
         self.audit_db = audit_db
         self._per_address = Throttle(AUDITED_PER_ADDRESS)
         self._total = Throttle(AUDITED_TOTAL)
+        self._unaudited = 0  # refusals past the budget since the last warning
+        self._warned_at: float | None = None  # monotonic time of the last warning
+
+    def _count_unaudited(self, source: str) -> None:
+        """Refusals past the audit budget leave a trace: one log warning per window, with how many."""
+        self._unaudited += 1
+        now = time.monotonic()
+        if self._warned_at is None or now - self._warned_at >= THROTTLE_WINDOW_S:
+            log.warning(
+                "%d cross-origin refusal(s) past the audit budget (%d per address, %d in all per %g s) were not "
+                "audited; the latest from %s",
+                self._unaudited,
+                AUDITED_PER_ADDRESS,
+                AUDITED_TOTAL,
+                THROTTLE_WINDOW_S,
+                source or "an unknown address",
+            )
+            self._unaudited, self._warned_at = 0, now
 
     def refused(self, scope: Scope) -> str | None:
         """Why ``scope`` is refused, or ``None`` if it may pass."""
@@ -129,6 +148,8 @@ class OriginGuard:
         source = str(client[0]) if client else ""
         if self._admit_record(source):
             await run_in_threadpool(self._record, scope, source, reason)
+        elif self.audit_db is not None:
+            self._count_unaudited(source)
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008, "reason": "cross-origin WebSocket refused"})
         else:

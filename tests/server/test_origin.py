@@ -100,7 +100,7 @@ def test_a_cross_origin_refusal_is_audited(app_client: TestClient) -> None:
 
 
 def test_audited_cross_origin_refusals_are_bounded_per_address_and_in_total(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     """Anyone can send a foreign Origin without credentials: every refusal is a 403, but only the first
     few per address (and in all) in a window write a row, so a flood cannot fill the audit table."""
@@ -114,3 +114,9 @@ def test_audited_cross_origin_refusals_are_bounded_per_address_and_in_total(
             assert caller.post("/api/runs/abc/cancel", headers={"Origin": "http://evil.example"}).status_code == 403
     rows = _refusal_rows(reader)
     assert sorted(str(r["source"]) for r in rows) == ["192.0.2.1"] * 3 + ["192.0.2.2"] * 2
+    # the 8 past the budget left a trace: a warning at the first, then at most one per window
+    warned = [r.getMessage() for r in caplog.records if "past the audit budget" in r.getMessage()]
+    assert warned == [
+        "1 cross-origin refusal(s) past the audit budget (3 per address, 5 in all per 300 s) were not audited; "
+        "the latest from 192.0.2.1"
+    ], warned
