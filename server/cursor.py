@@ -13,11 +13,15 @@ read in the index's own order: the NULL rows (ordered by id alone) and the non-N
 as the plain index (``ASC`` / ``DESC`` with the database's default NULL placement) and PostgreSQL
 reads it from ``ix_runs_list_wall_duration`` forwards or backwards; the caller takes the segments
 in the order :func:`segments` gives them, which is the sort's order.
+
+A cursor also carries a fingerprint of its list's filters (:func:`list_scope`): it pages only the
+list it came from, and given with other filters it is a 422 rather than a page of another list.
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -221,25 +225,36 @@ def search_select(
     return Select(*(table.c[c] for c in columns)).join(page, page.c.id == table.c.id).order_by(*_order(page, key, nulls=True))
 
 
-def encode_cursor(sort: str, value: Any, run_id: str) -> str:
-    """The cursor after the item with sort ``value`` (``None`` for a NULL of a nullable sort) and ``run_id``."""
+def list_scope(**filters: Any) -> str:
+    """A short fingerprint of a list's filters (``None`` for an absent one); its cursors carry it."""
+    plain = {k: (v.isoformat() if isinstance(v, datetime) else v) for k, v in sorted(filters.items())}
+    return hashlib.sha256(json.dumps(plain, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def encode_cursor(sort: str, value: Any, run_id: str, scope: str = "") -> str:
+    """The cursor after the item with sort ``value`` (``None`` for a NULL of a nullable sort) and ``run_id``, in list ``scope``."""
     v = value.isoformat() if isinstance(value, datetime) else None if value is None else float(value)
-    raw = json.dumps([sort, v, run_id], separators=(",", ":")).encode()
+    raw = json.dumps([sort, v, run_id, scope], separators=(",", ":")).encode()
     return base64.urlsafe_b64encode(raw).decode().rstrip("=")
 
 
-def decode_cursor(token: str, sort: str) -> tuple[Any, str]:
-    """``(value, id)`` of a cursor made for ``sort``; a 422 naming ``cursor`` for anything else."""
+def decode_cursor(token: str, sort: str, scope: str = "") -> tuple[Any, str]:
+    """``(value, id)`` of a cursor made for ``sort`` in list ``scope`` (:func:`list_scope`); a 422 naming ``cursor`` for anything else."""
     if sort not in KEYSET_SORTS:
         raise Unprocessable(f"a cursor pages only the sorts {', '.join(KEYSET_SORTS)}; not sort={sort}", field="cursor")
     key = KEYSET_SORTS[sort]
     bad = Unprocessable("not a cursor of this list; pass next_cursor of the previous page unchanged", field="cursor")
     try:
-        made_for, value, run_id = json.loads(base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)))
+        made_for, value, run_id, made_in = json.loads(base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)))
     except (ValueError, TypeError) as exc:
         raise bad from exc
     if made_for != sort:
         raise Unprocessable(f"this cursor was made for sort={made_for}, not sort={sort}", field="cursor")
+    if made_in != scope:
+        raise Unprocessable(
+            "this cursor pages a list with other filters; give the filters of the page it came from, or no cursor",
+            field="cursor",
+        )
     try:
         if value is None and not key.nullable:
             raise ValueError("a NULL sort value for a column that is never NULL")

@@ -24,7 +24,7 @@ from starlette.concurrency import run_in_threadpool
 
 from engine_core import CHANNELS, RUN_KINDS
 from server import schemas as S
-from server.cursor import KEYSET_SORTS, decode_cursor, encode_cursor, page_select, page_sql, search_select
+from server.cursor import KEYSET_SORTS, decode_cursor, encode_cursor, list_scope, page_select, page_sql, search_select
 from server.db import ACTIVE_STATUSES, FastReader, ModelRow, ReadTooSlow, RunRow, utcnow
 from server.errors import Conflict, NotFound, Unprocessable
 from server.model_store import model_summary
@@ -104,6 +104,13 @@ class ListQuery:
                 object.__setattr__(self, name, value.replace(tzinfo=UTC))
         refuse_nul(self.q, "q")
 
+    @property
+    def scope(self) -> str:
+        """The fingerprint of the filters (:func:`~server.cursor.list_scope`) this list's cursors carry."""
+        return list_scope(
+            kind=self.kind, status=self.status, created_after=self.created_after, created_before=self.created_before, q=self.q
+        )
+
 
 def _summary(fields: dict[str, Any], progress: tuple[float, str] | None = None) -> S.RunSummary:
     values = {c: fields[c] for c in _SUMMARY_COLS}
@@ -174,7 +181,7 @@ class RunHistory:
             conds.append("(lower(label) LIKE lower(?) ESCAPE '\\' OR lower(notes) LIKE lower(?) ESCAPE '\\')")
             params += [pattern, pattern]
         where = " WHERE " + " AND ".join(conds)
-        after = decode_cursor(query.cursor, query.sort) if query.cursor is not None else None
+        after = decode_cursor(query.cursor, query.sort, query.scope) if query.cursor is not None else None
         bind = fast.bind_datetime if KEYSET_SORTS[query.sort].column == "created_at" else (lambda v: v)
         page = page_sql(query.sort, after, conds, params, _SUMMARY_COLS, query.limit + 1, query.offset, bind)
         total_rows, rows = fast.queries(
@@ -199,7 +206,7 @@ class RunHistory:
         if query.q:
             pattern = _like_pattern(query.q)
             search.append(or_(col(RunRow.label).ilike(pattern, escape="\\"), col(RunRow.notes).ilike(pattern, escape="\\")))
-        after = decode_cursor(query.cursor, query.sort) if query.cursor is not None else None
+        after = decode_cursor(query.cursor, query.sort, query.scope) if query.cursor is not None else None
         with self.ctx.db.read() as session:
             matching = select(RunRow.id).where(*conds, *search).limit(LIST_COUNT_CAP + 1).subquery()
             total = session.exec(select(func.count()).select_from(matching)).one()
@@ -225,7 +232,7 @@ class RunHistory:
         next_cursor = None
         if has_more:
             last = rows[-1]
-            next_cursor = encode_cursor(query.sort, last[KEYSET_SORTS[query.sort].column], last["id"])
+            next_cursor = encode_cursor(query.sort, last[KEYSET_SORTS[query.sort].column], last["id"], query.scope)
         return S.RunList.model_validate(
             {
                 "items": items,

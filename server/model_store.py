@@ -8,7 +8,7 @@ from sqlalchemy import func, tuple_
 from sqlmodel import col, select
 
 from server import schemas as S
-from server.cursor import decode_cursor, encode_cursor
+from server.cursor import decode_cursor, encode_cursor, list_scope
 from server.db import Database, ModelRow
 from server.errors import NotFound, Unprocessable
 
@@ -64,7 +64,7 @@ class ModelStore:
             conds.append(col(ModelRow.data)["method"].as_string() == method)
         page_conds = list(conds)
         if cursor is not None:
-            created_at, after_id = decode_cursor(cursor, _SORT)
+            created_at, after_id = decode_cursor(cursor, _SORT, list_scope(run_id=run_id, method=method))
             page_conds.append(tuple_(col(ModelRow.created_at), col(ModelRow.id)) < tuple_(created_at, after_id))
         with self.db.read() as session:
             total = session.exec(select(func.count()).select_from(ModelRow).where(*conds)).one()
@@ -72,7 +72,9 @@ class ModelStore:
             rows = list(session.exec(stmt.offset(offset).limit(limit + 1)).all())
         has_more = len(rows) > limit
         rows = rows[:limit]
-        next_cursor = encode_cursor(_SORT, rows[-1].created_at, rows[-1].id) if has_more else None
+        next_cursor = (
+            encode_cursor(_SORT, rows[-1].created_at, rows[-1].id, list_scope(run_id=run_id, method=method)) if has_more else None
+        )
         return S.ModelList(
             items=[model_summary(m) for m in rows],
             total=int(total),

@@ -176,10 +176,16 @@ def test_bad_cursors_are_422_naming_cursor(client: TestClient) -> None:
         ({"cursor": cursor, "offset": 5}, "either offset or cursor"),
         ({"cursor": cursor, "sort": "created_at"}, "made for sort=-created_at"),
         ({"cursor": cursor, "sort": "-wall_duration"}, "made for sort=-created_at"),
+        # a cursor pages only its own list: with other filters it would page a list it never saw
+        ({"cursor": cursor, "kind": "bench"}, "a list with other filters"),
+        ({"cursor": cursor, "q": "x"}, "a list with other filters"),
     ):
         r = client.get("/api/runs", params=params)
         assert r.status_code == 422 and r.json()["error"]["code"] == "invalid" and r.json()["error"]["field"] == "cursor"
         assert words in r.json()["error"]["message"], r.text
+    bench = client.get("/api/runs", params={"limit": 5, "kind": "bench"}).json()["next_cursor"]
+    assert client.get("/api/runs", params={"limit": 5, "kind": "bench", "cursor": bench}).status_code == 200
+    assert client.get("/api/runs", params={"limit": 5, "cursor": bench}).status_code == 422
 
 
 def _statements(client: TestClient, monkeypatch: pytest.MonkeyPatch, params: dict[str, Any]) -> list[tuple[str, Any]]:
