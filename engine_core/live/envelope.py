@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import scipy.optimize
 
@@ -25,25 +26,29 @@ FULL_THROTTLE_DEG = 90.0
 MODEL_MIN_SPEED_RPM = 300.0
 
 
-def dyno_torque_range_nm(dyno: DynoParams, speed_rpm: float, current_a: float) -> tuple[float, float]:
-    """Least and most steady torque [Nm] the dyno can absorb at ``speed_rpm`` (negative: it motors).
+@dataclass(frozen=True)
+class DynoBound:
+    """What a held demand may load the dyno with in steady state: its current [A] and armature voltage [V]."""
 
-    Its current ``i`` (positive motoring; it absorbs ``-Kt i``) is bounded by ``current_a``
-    and its armature voltage ``Ke w + R i`` by the bus, ``|Ke w + R i| <= Vbus``.  Below the
-    speed where the back-emf reaches the bus voltage (3836 rpm) it can motor; above it the
-    back-emf drives at least ``(Ke w - Vbus) / R`` into the bus, so the least it absorbs is
-    positive (a minimum brake), and once that exceeds ``current_a`` (4135 rpm at 98 % of
-    449 A) it can hold nothing steady: the least is then above the most.
+    current_a: float
+    voltage_v: float
+
+
+def dyno_torque_range_nm(dyno: DynoParams, speed_rpm: float, bound: DynoBound) -> tuple[float, float]:
+    """Least and most steady torque [Nm] the dyno can absorb at ``speed_rpm`` within ``bound`` (negative: it motors).
+
+    Its current ``i`` (positive motoring; it absorbs ``-Kt i``) is bounded by ``bound.current_a``
+    and its armature voltage ``Ke w + R i`` by ``|Ke w + R i| <= bound.voltage_v`` (the bus, or
+    less where the ``dyno_voltage`` limit trips below it).  Below the speed where the back-emf
+    reaches that voltage it can motor; above it the back-emf drives at least
+    ``(Ke w - V) / R`` into the bus, so the least it absorbs is positive (a minimum brake),
+    and once that exceeds the current bound it can hold nothing steady: the least is then
+    above the most (from about 4000 rpm with the default limits).
     """
     w = abs(float(speed_rpm)) / RPM_PER_RAD_S
-    kt, ke, r, vbus = (
-        dyno.torque_constant_nm_per_a,
-        dyno.back_emf_constant_v_per_rad_s,
-        dyno.armature_resistance_ohm,
-        dyno.bus_voltage_v,
-    )
-    motor_a = min(current_a, (vbus - ke * w) / r)
-    brake_a = min(current_a, (vbus + ke * w) / r)
+    kt, ke, r = dyno.torque_constant_nm_per_a, dyno.back_emf_constant_v_per_rad_s, dyno.armature_resistance_ohm
+    motor_a = min(bound.current_a, (bound.voltage_v - ke * w) / r)
+    brake_a = min(bound.current_a, (bound.voltage_v + ke * w) / r)
     return -kt * motor_a, kt * brake_a
 
 
@@ -123,11 +128,11 @@ def _floor(params: BenchParams, speed_rpm: int, least_nm: float, max_deg: float)
     return math.ceil(root * 100.0) / 100.0
 
 
-def speed_band_rpm(params: BenchParams, throttle_deg: float, current_a: float, max_rpm: float) -> tuple[float, float]:
+def speed_band_rpm(params: BenchParams, throttle_deg: float, bound: DynoBound, max_rpm: float) -> tuple[float, float]:
     """Speeds [rpm] from 0 to ``max_rpm`` at which the dyno can hold a throttle of ``throttle_deg`` steady.
 
     The dyno holding the speed must absorb ``T_e(alpha, n) - B w`` (within
-    :func:`dyno_torque_range_nm` at ``current_a``).  At a fixed throttle that torque falls as
+    :func:`dyno_torque_range_nm` within ``bound``).  At a fixed throttle that torque falls as
     the speed rises (the throttled air is shared by more cycles), so the band is one interval:
     its low end is where a wide throttle's torque comes down to what the dyno can absorb,
     its high end where the torque falls below the least it absorbs (its back-emf brakes
@@ -136,22 +141,19 @@ def speed_band_rpm(params: BenchParams, throttle_deg: float, current_a: float, m
     about 22 deg on: wide enough that the dyno absorbs it only above 4135 rpm, where it can
     hold nothing steady).
     """
-    return _band(params, round(float(throttle_deg), 2), round(float(current_a), 1), round(float(max_rpm)))
+    rounded = DynoBound(round(float(bound.current_a), 1), round(float(bound.voltage_v), 2))
+    return _band(params, round(float(throttle_deg), 2), rounded, round(float(max_rpm)))
 
 
 @functools.lru_cache(maxsize=1024)
-def _band(params: BenchParams, throttle_deg: float, current_a: float, max_rpm: int) -> tuple[float, float]:
+def _band(params: BenchParams, throttle_deg: float, bound: DynoBound, max_rpm: int) -> tuple[float, float]:
     tables = _tables(params)
 
     def over_nm(speed_rpm: float) -> float:  # > 0: more than the dyno absorbs
-        return (
-            _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, current_a)[1]
-        )
+        return _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, bound)[1]
 
     def under_nm(speed_rpm: float) -> float:  # < 0: less than the dyno must absorb (or more drag than it supplies)
-        return (
-            _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, current_a)[0]
-        )
+        return _held_torque_nm(params, tables, throttle_deg, speed_rpm) - dyno_torque_range_nm(params.dyno, speed_rpm, bound)[0]
 
     lo_rpm, hi_rpm = MODEL_MIN_SPEED_RPM, float(max_rpm)
     if over_nm(hi_rpm) > 0.0 or under_nm(lo_rpm) < 0.0:

@@ -32,6 +32,7 @@ import numpy as np
 from engine_core.config import ENGINE_MODES, MODE_PAIRS, LiveConfig, RampRatesConfig, StagedLimitConfig, mode_pair_error
 from engine_core.errors import ConfigError
 from engine_core.live.envelope import (
+    DynoBound,
     dyno_torque_range_nm,
     engine_torque_envelope_nm,
     speed_band_rpm,
@@ -65,10 +66,17 @@ StopKind = Literal["operator", "emergency", "cancel", "unattended", "shutdown"]
 #: Kept for callers that name the old type.
 LiveStatus = EndStatus
 
-#: Share of the dyno's current (the lower of its clamp and its ``dyno_current`` trip) that a held
-#: demand (a throttle in n/α, a load or engine torque set-point) may load it with in steady state;
-#: the rest is the loops' ripple and overshoot.
+#: Share of the dyno's current (the lower of its clamp and its ``dyno_current`` trip) and of its
+#: armature voltage (the lower of the bus and the ``dyno_voltage`` trip) that a held demand (a
+#: throttle in n/α, a load or engine torque set-point) may load it with in steady state; the rest
+#: is the loops' ripple and overshoot.
 THROTTLE_CURRENT_SHARE = 0.98
+
+
+def _shown(rng: tuple[float, float]) -> tuple[float, float]:
+    """A range as the console shows it: an empty one (nothing holds there) as its lower end alone."""
+    return rng[0], max(rng)
+
 
 _STOP_STATUS: dict[str, EndStatus] = {
     "operator": "stopped",
@@ -315,9 +323,9 @@ class LiveSession:
         """
         speed_rpm = abs(float(self.bench.state[L.S_SPEED_RAD_S])) * RAD_S_TO_RPM
         # not the clamp itself: 94.5 Nm (the 450 A clamp) was offered and sat above the 449 A trip
-        load = dyno_torque_range_nm(self.bench.params.dyno, speed_rpm, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a())
+        load = dyno_torque_range_nm(self.bench.params.dyno, speed_rpm, self.dyno_bound())
         out = {
-            "throttle_deg": self.throttle_range(self.demand.dyno_mode, speed_rpm),
+            "throttle_deg": _shown(self.throttle_range(self.demand.dyno_mode, speed_rpm)),
             "setpoint_rpm": self.setpoint_band_rpm(self.demand.dyno_mode, self.demand.engine_mode, self._throttle.target),
             "load_torque_nm": (min(load), load[1]),  # above 4135 rpm nothing but the most is steady
         }
@@ -337,8 +345,21 @@ class LiveSession:
             current_a = min(current_a, spec.trip)
         return current_a
 
+    def dyno_bound(self) -> DynoBound:
+        """What a held demand may load the dyno with: :data:`THROTTLE_CURRENT_SHARE` of its current and voltage bounds.
+
+        The current's is :meth:`dyno_current_bound_a`; the voltage's the lower of the bus and the
+        ``dyno_voltage`` trip (95.9 V by default: offered up to the 96 V bus, 3850 rpm at 9 deg held
+        its armature at the bus and tripped it).
+        """
+        voltage_v = self.bench.params.dyno.bus_voltage_v
+        spec = self.monitor.limits.get("dyno_voltage")
+        if spec is not None and spec.reaction != "warn":
+            voltage_v = min(voltage_v, spec.trip)
+        return DynoBound(THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a(), THROTTLE_CURRENT_SHARE * voltage_v)
+
     def throttle_range(self, dyno_mode: str, speed_rpm: float) -> tuple[float, float]:
-        """The throttle's allowed range [deg] with the dyno in ``dyno_mode`` at ``speed_rpm``.
+        """The throttle's allowed range [deg] with the dyno in ``dyno_mode`` at ``speed_rpm`` (empty, ``hi < lo``, where nothing holds).
 
         The plate's travel from closed to wide open (the kernel clamps its command there:
         90 deg less the closed angle).  With the dyno holding the speed (n/α) also no more
@@ -353,11 +374,9 @@ class LiveSession:
         max_deg = float(self.bench.tables.constants[L.C_THR_MAX_DEG])
         if dyno_mode != "speed":
             return 0.0, max_deg
-        least_nm, absorb_nm = dyno_torque_range_nm(
-            self.bench.params.dyno, speed_rpm, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a()
-        )
+        least_nm, absorb_nm = dyno_torque_range_nm(self.bench.params.dyno, speed_rpm, self.dyno_bound())
         lo = throttle_floor_deg(self.bench.params, speed_rpm, least_nm, max_deg)
-        return lo, max(lo, throttle_ceiling_deg(self.bench.params, speed_rpm, absorb_nm, max_deg))
+        return lo, throttle_ceiling_deg(self.bench.params, speed_rpm, absorb_nm, max_deg)
 
     def setpoint_band_rpm(self, dyno_mode: str, engine_mode: str, throttle_deg: float) -> tuple[float, float]:
         """The speed set-point's allowed range [rpm]: below the overspeed trip and, in n/α, where the dyno holds ``throttle_deg``.
@@ -368,7 +387,12 @@ class LiveSession:
         hi = self._setpoint_max_rpm()
         if dyno_mode != "speed" or engine_mode != "throttle":
             return 0.0, hi
-        return speed_band_rpm(self.bench.params, throttle_deg, THROTTLE_CURRENT_SHARE * self.dyno_current_bound_a(), hi)
+        return speed_band_rpm(self.bench.params, throttle_deg, self.dyno_bound(), hi)
+
+    def _holdable_max_rpm(self) -> float:
+        """Highest speed [rpm] at which the dyno can hold any throttle steady (its minimum brake reaches its current bound)."""
+        d, bound = self.bench.params.dyno, self.dyno_bound()
+        return (bound.voltage_v + d.armature_resistance_ohm * bound.current_a) / d.back_emf_constant_v_per_rad_s * RAD_S_TO_RPM
 
     def _setpoint_max_rpm(self) -> float:
         """The speed set-point's ceiling [rpm]: the overspeed trip, at most 8000 rpm."""
@@ -440,6 +464,12 @@ class LiveSession:
                 where = ""
                 if name in ("load_torque_nm", "engine_torque_nm"):
                     where = f" at {self.bench.state[L.S_SPEED_RAD_S] * RAD_S_TO_RPM:.0f} rpm"
+                elif name == "throttle_deg" and new_dyno == "speed" and hi < lo:
+                    raise ConfigError(
+                        name,
+                        f"no throttle lets the dyno hold {speed_rpm:.0f} rpm steady: there its back-emf brakes with more "
+                        f"than the current it may carry; set a lower speed (below about {self._holdable_max_rpm():.0f} rpm)",
+                    )
                 elif name == "throttle_deg" and new_dyno == "speed":
                     where = f" at {speed_rpm:.0f} rpm (the torque the dyno holding that speed can absorb or supply)"
                 elif name == "setpoint_rpm" and lo == hi == max_rpm:

@@ -70,7 +70,7 @@ def test_a_voltage_clamp_records_the_voltage_the_controller_demanded() -> None:
 def test_a_clamp_still_on_at_the_end_of_the_record_stays_active() -> None:
     s = LiveSession.start(LiveConfig(max_duration_s=60.0, test_limits=[]))
     s.advance(200)
-    s.command(setpoint_rpm=3700.0)  # a 1700 rpm step: the dyno motors at its current clamp while it accelerates
+    s.command(setpoint_rpm=3600.0)  # a 1600 rpm step: the dyno motors at its current clamp while it accelerates
     s.advance(60)  # the record ends 60 ms into the step, still clamped
     assert int(s.rows()[-1, L.O_FLAGS]) & L.FLAG_CURRENT_CLAMP
     (current,) = [a for a in s.alarms if a.limit == "current_clamp"]
@@ -251,41 +251,42 @@ def test_a_setpoint_alone_must_leave_the_held_throttle_within_what_the_dyno_abso
     assert np.abs(held[:, L.O_CURRENT]).max() < 449.0 and held[-1, L.O_SPEED] == pytest.approx(lo + 10.0, abs=5.0)
 
 
-def test_above_the_back_emf_limit_the_throttle_has_a_floor_below_which_the_dyno_cannot_hold_the_speed() -> None:
-    """At 4000 rpm the dyno's back-emf (100.1 V) is above its 96 V bus: it cannot motor, and it brakes at least
-    (100.1 - 96) V / 16.95 mOhm = 242 A, 51 Nm, so a throttle whose torque less friction is below that lets the
-    speed fall whatever the speed loop asks."""
-    at_4000 = {"initial": {"speed_rpm": 4000.0, "throttle_deg": 18.0}, "dyno": {"setpoint_rpm": 4000.0}}
-    s = LiveSession.start(LiveConfig(max_duration_s=60.0, **at_4000))
+def test_above_the_back_emf_limit_the_throttle_has_a_floor_below_which_the_dyno_voltage_leaves_its_bound() -> None:
+    """At 3900 rpm the dyno's back-emf (97.6 V) is above what its armature may carry in steady state (98 % of the
+    95.9 V dyno_voltage trip, 94.0 V): it cannot motor, and it brakes at least (97.6 - 94.0) V / 16.95 mOhm = 213 A,
+    45 Nm.  A throttle whose torque less friction is below that pushes the armature voltage towards the trip."""
+    at_3900 = {"initial": {"speed_rpm": 3900.0, "throttle_deg": 18.0}, "dyno": {"setpoint_rpm": 3900.0}}
+    s = LiveSession.start(LiveConfig(max_duration_s=60.0, **at_3900))
     s.advance(200)
     lo, hi = s.allowed_ranges()["throttle_deg"]
     p = s.bench.params
-    least_nm = 0.21 * (0.239 * 4000.0 / RPM_PER_RAD_S - 96.0) / 0.01695  # oracle: the minimum brake above
+    voltage_v = 0.98 * 95.9
+    least_nm = 0.21 * (0.239 * 3900.0 / RPM_PER_RAD_S - voltage_v) / 0.01695  # oracle: the minimum brake above
     held = (
-        engine_steady_state(p, s.bench.tables, lo, 4000.0).engine_torque_nm
-        - p.shaft.friction_nms_per_rad * 4000.0 / RPM_PER_RAD_S
+        engine_steady_state(p, s.bench.tables, lo, 3900.0).engine_torque_nm
+        - p.shaft.friction_nms_per_rad * 3900.0 / RPM_PER_RAD_S
     )
     assert held == pytest.approx(least_nm, abs=0.2) and 10.0 < lo < 18.0 < hi
-    with pytest.raises(ConfigError, match=rf"allowed range {lo:.1f} to {hi:.1f} at 4000 rpm") as info:
+    with pytest.raises(ConfigError, match=rf"allowed range {lo:.1f} to {hi:.1f} at 3900 rpm") as info:
         s.command(throttle_deg=0.0)
     assert info.value.field == "throttle_deg"
     s.command(throttle_deg=lo + 0.5)
     s.advance(3000)
-    held = s.rows()[-1000:]
-    assert held[-1, L.O_SPEED] == pytest.approx(4000.0, abs=5.0) and not np.any(
-        held[:, L.O_FLAGS].astype(int) & L.FLAG_VOLTAGE_CLAMP
-    )
-    # oracle, the premise: started below the floor the speed loop clamps at the bus voltage and the speed falls
-    below = LiveSession.start(
-        LiveConfig(max_duration_s=60.0, test_limits=[], **{**at_4000, "initial": {"speed_rpm": 4000.0, "throttle_deg": lo - 2.0}})
-    )
+    held_rows = s.rows()[-1000:]
+    assert s.state == "running" and held_rows[-1, L.O_SPEED] == pytest.approx(3900.0, abs=5.0)
+    assert held_rows[:, L.O_VOLTAGE].mean() < voltage_v  # within the bound, 2 V below the trip
+    # oracle, the premise: started 2 deg below the floor the armature sits above the bound, within 1 V of the trip
+    premise = {**at_3900, "initial": {"speed_rpm": 3900.0, "throttle_deg": lo - 2.0}}
+    below = LiveSession.start(LiveConfig(max_duration_s=60.0, test_limits=[], **premise))
     rows = below.advance(3000)
-    assert (
-        np.any(rows[:, L.O_FLAGS].astype(int) & L.FLAG_VOLTAGE_CLAMP) and rows[-1, L.O_SPEED] < 3980.0
-    )  # it settles where the back-emf brake matches the torque
-    # with the throttle closed the speed set-point's band ends below the back-emf limit (3836 rpm)
+    assert voltage_v < rows[-1000:, L.O_VOLTAGE].mean() < 95.9
+    # with the throttle closed the speed set-point's band ends below where the back-emf reaches 94.0 V (3755 rpm)
     s.command(setpoint_rpm=3000.0, throttle_deg=0.0)
-    assert 3000.0 < s.allowed_ranges()["setpoint_rpm"][1] < 3836.0
+    assert 3000.0 < s.allowed_ranges()["setpoint_rpm"][1] < 3755.0
+    # from about 4053 rpm the minimum brake is above the current the dyno may carry: no throttle holds
+    with pytest.raises(ConfigError, match="no throttle lets the dyno hold 4100 rpm steady") as info:
+        s.command(setpoint_rpm=4100.0, throttle_deg=20.0)
+    assert info.value.field == "throttle_deg" and "below about 4053 rpm" in str(info.value)
 
 
 def test_a_sequence_step_outside_the_allowed_range_aborts_the_sequence_and_keeps_the_demand() -> None:

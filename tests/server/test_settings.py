@@ -27,6 +27,7 @@ COUNT_SUFFIXES = (
     "_rows",
     "_samples",
     "_count",
+    "_threads",
     "port",
 )
 #: Unit suffixes of physical quantities.
