@@ -448,7 +448,9 @@ class LiveManager:
         sha256 = file_sha256(self.settings.signals_dir / signals_file) if signals_file else None
         size = (self.settings.signals_dir / signals_file).stat().st_size if signals_file else 0
 
-        summary = LiveSummary(**_live_summary(rows), **record).model_dump()
+        # the first trip's time, as a batch run's summary gives its overspeed trip (it was null for tripped sessions)
+        trip_time_s = next((t.time_s for t in session.transitions if t.to_state == "tripped"), None)
+        summary = LiveSummary(**_live_summary(rows, trip_time_s), **record).model_dump()
         self.db.update_run(
             run.run_id,
             status=status,
@@ -527,6 +529,9 @@ def _sequence_public(runner: SequenceRunner) -> LS.SequenceProgressPublic:
     )
 
 
-def _live_summary(rows: Any) -> dict[str, Any]:
-    summary = summarize_channels(rows_to_channels(rows)) if len(rows) else BenchSummary(n_samples=0, duration_s=0.0)
+def _live_summary(rows: Any, trip_time_s: float | None) -> dict[str, Any]:
+    if len(rows):
+        summary = summarize_channels(rows_to_channels(rows), trip_time_s=trip_time_s)
+    else:
+        summary = BenchSummary(n_samples=0, duration_s=0.0, trip_time_s=trip_time_s)
     return summary.model_dump(exclude_none=True)

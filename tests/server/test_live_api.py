@@ -192,6 +192,7 @@ def test_estop_safe_state_alarms_acknowledge_and_reset(client: TestClient) -> No
     assert run["status"] == "stopped"  # reset, then a normal stop
     s = run["summary"]
     assert [t["to_state"] for t in s["transitions"]] == ["running", "e_stopped", "safe", "running", "ended"]
+    assert s["trip_time_s"] is None  # an emergency stop is no trip
     assert [a["action"] for a in s["action_log"]] == ["estop", "reset", "command"]
     assert [(a["limit"], a["by"]) for a in s["alarms"] if a["level"] == "trip"] == [("emergency_stop", "local")]
     # the recorded coast-down: dyno off, fuel cut, 2 s long
@@ -219,3 +220,7 @@ def test_a_trip_is_stored_as_a_trip_with_its_limit(client: TestClient) -> None:
     run = wait_terminal(client, rid)
     assert run["status"] == "tripped" and "engine_torque trip" in run["reason"], run["reason"]
     assert run["summary"]["alarms"][0]["limit"] in ("engine_torque", "dyno_current")
+    # the summary's trip time is the trip's transition (it was null for a tripped session)
+    tripped = next(t for t in run["summary"]["transitions"] if t["to_state"] == "tripped")
+    assert run["summary"]["trip_time_s"] == tripped["time_s"] > 0.0
+    assert all(a["acknowledged_time_s"] is not None for a in acked)

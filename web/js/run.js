@@ -275,13 +275,15 @@ export async function renderRun(root, id) {
               ["Quantity", "Value", "Unit"],
               flatten(plain).map(([k, v]) => [
                 k.replace(/_(rpm|nm|s|deg|a|v|kpa|hz|pct)$/i, "").replace(/[_.]/g, " "),
-                typeof v === "number"
-                  ? Number.isInteger(v)
-                    ? String(v)
-                    : fmt(v, 2)
-                  : typeof v === "string"
-                    ? v
-                    : JSON.stringify(v),
+                v === null
+                  ? "—"
+                  : typeof v === "number"
+                    ? Number.isInteger(v)
+                      ? String(v)
+                      : fmt(v, 2)
+                    : typeof v === "string"
+                      ? v
+                      : JSON.stringify(v),
                 unitOf(k),
               ]),
               { cls: "summary" },
