@@ -159,6 +159,7 @@ class LiveSession:
     safe_cause: str = ""  # "tripped" or "e_stopped" while safe
     safe_detail: str = ""
     safe_dyno_off: bool = False
+    _safe_coasting: bool = False  # in the safe state above the dyno's braking limit: off until below it
     _safe_until_step: int = 0
     _blocks: list[np.ndarray] = field(default_factory=list)
     _flag_events: FlagEvents = field(default_factory=FlagEvents)
@@ -388,6 +389,16 @@ class LiveSession:
         if dyno_mode != "speed" or engine_mode != "throttle":
             return 0.0, hi
         return speed_band_rpm(self.bench.params, throttle_deg, self.dyno_bound(), hi)
+
+    def braking_limit_rpm(self) -> float:
+        """Highest speed [rpm] at which the dyno can brake within its current clamp.
+
+        Above it the back-emf less the bus voltage drives more than the clamp through the armature
+        (``(Ke w - Vbus) / R > I_max``, the converter cannot hold it back): braking from 6000 rpm drew
+        3 kA, 640 Nm.  The safe state coasts with the dyno off down to it.
+        """
+        d = self.bench.params.dyno
+        return (d.bus_voltage_v + d.armature_resistance_ohm * d.current_limit_a) / d.back_emf_constant_v_per_rad_s * RAD_S_TO_RPM
 
     def _holdable_max_rpm(self) -> float:
         """Highest speed [rpm] at which the dyno can hold any throttle steady (its minimum brake reaches its current bound)."""
@@ -685,7 +696,7 @@ class LiveSession:
             by,
             "reset",
         )
-        self.safe_cause, self.safe_detail, self.safe_dyno_off = "", "", False
+        self.safe_cause, self.safe_detail, self.safe_dyno_off, self._safe_coasting = "", "", False, False
         self._install_tables()
 
     def acknowledge(self, *, by: str = "operator", at: str | None = None) -> list[Alarm]:
@@ -774,7 +785,7 @@ class LiveSession:
     def _inputs(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         step = self.step
         if self.state in ("safe", "tripped", "e_stopped"):
-            mode = L.MODE_OFF if self.safe_dyno_off else L.MODE_SPEED
+            mode = L.MODE_OFF if self.safe_dyno_off or self._safe_coasting else L.MODE_SPEED
             return (np.zeros(n), np.full(n, mode, dtype=np.int64), np.full(n, self.config.safe_state.safe_speed_rpm), np.zeros(n))
         d = self.demand
         return (
@@ -849,6 +860,24 @@ class LiveSession:
             m = firing.index + 1
             block, code = self.bench.advance(inputs[0][:m], inputs[1][:m], inputs[2][:m], inputs[3][:m])
             rows = block.T.copy()
+        elif self._safe_coasting and self.state not in OPERATING:
+            below = np.flatnonzero(rows[:, L.O_SPEED] < self.braking_limit_rpm())
+            if below.size:  # braking starts with the sample after the first one below the limit, whatever the chunks
+                if below[0] + 1 < len(rows):
+                    self.bench.restore(snap)
+                    m = int(below[0]) + 1
+                    block, code = self.bench.advance(inputs[0][:m], inputs[1][:m], inputs[2][:m], inputs[3][:m])
+                    rows = block.T.copy()
+                self._safe_coasting = False
+                self.events.append(
+                    {
+                        "time_s": float(rows[-1, L.O_TIME]) + self.bench.dt_s,
+                        "kind": "state",
+                        "by": "server",
+                        "message": f"safe state: below {self.braking_limit_rpm():.0f} rpm the dyno brakes to "
+                        f"{self.config.safe_state.safe_speed_rpm:g} rpm",
+                    }
+                )
         self._keep(rows)
         if code == L.CODE_NONFINITE:
             self.fail("non-finite simulator state (NaN or inf) detected")
@@ -913,13 +942,17 @@ class LiveSession:
         self.safe_cause = cause  # an e-stop in the safe state after a trip makes it an e-stop
         self.safe_detail = detail if not self.safe_detail else f"{self.safe_detail}; {detail}"
         self.safe_dyno_off = dyno_off or self.safe_dyno_off
+        speed_rpm = float(self.bench.state[L.S_SPEED_RAD_S]) * RAD_S_TO_RPM
+        self._safe_coasting = not self.safe_dyno_off and speed_rpm >= self.braking_limit_rpm()
         self._safe_until_step = self.step + round(self.config.safe_state.tail_s / self.bench.dt_s)
         self._install_tables()
-        what = (
-            "dyno off (coasting)"
-            if self.safe_dyno_off
-            else f"dyno braking to {self.config.safe_state.safe_speed_rpm:g} rpm at {self.config.safe_state.brake_rate_rpm_per_s:g} rpm/s"
-        )
+        braking = f"dyno braking to {self.config.safe_state.safe_speed_rpm:g} rpm at {self.config.safe_state.brake_rate_rpm_per_s:g} rpm/s"
+        if self.safe_dyno_off:
+            what = "dyno off (coasting)"
+        elif self._safe_coasting:
+            what = f"dyno off (coasting) down to {self.braking_limit_rpm():.0f} rpm, where it can brake within its current clamp, then {braking}"
+        else:
+            what = braking
         self._go(
             "safe",
             f"safe state: throttle closed, fuel cut, {what}; recording {self.config.safe_state.tail_s:g} s of coast-down",

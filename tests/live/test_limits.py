@@ -117,7 +117,10 @@ def test_a_speed_ramp_trips_within_delay_plus_one_sample(reaction: str, delay_s:
     reacted = fired + 1  # the next sample is in the safe state
     assert rows[reacted, L.O_THR_CMD] == 0.0 and rows[reacted - 1, L.O_THR_CMD] > 0.0
     assert int(rows[reacted, L.O_FLAGS]) & L.FLAG_FUEL_CUT
-    expected_mode = L.MODE_OFF if reaction == "e_stop" else L.MODE_SPEED
+    # an e-stop switches the dyno off; a trip brakes, unless the speed is above where the dyno can brake within
+    # its current clamp (then it coasts with the dyno off down to there first)
+    above = rows[reacted - 1, L.O_SPEED] >= s.braking_limit_rpm()
+    expected_mode = L.MODE_OFF if reaction == "e_stop" or above else L.MODE_SPEED
     assert rows[reacted, L.O_MODE] == expected_mode
     assert s.state == "safe" and s.safe_cause == ("e_stopped" if reaction == "e_stop" else "tripped")
     assert (reacted - first) * DT <= delay_s + DT + 1e-12

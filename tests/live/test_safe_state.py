@@ -10,6 +10,7 @@ import pytest
 from engine_core.config import LiveConfig
 from engine_core.live import LiveSession, replay
 from engine_core.plant import layout as L
+from engine_core.units import RPM_PER_RAD_S
 
 DT = 1e-3
 
@@ -40,8 +41,17 @@ def test_trip_at_6000_rpm_records_a_falling_coast_down_with_fuel_cut_and_closed_
     assert speed[0] > 5900.0 and speed[-1] == pytest.approx(1000.0, abs=5.0)  # braked to the safe speed
     falling = speed[: int(np.argmax(speed < 1010.0))]
     assert np.all(np.diff(falling[50:]) < 0.0)  # monotonic once the fuel in flight has burnt
-    # the dyno brakes (absorbs) at up to its current limit while the speed falls
-    assert tail[:2000, L.O_T_DYNO].max() > 50.0
+    # above 4140 rpm the dyno coasts with its armature off: there its back-emf less the 96 V bus would drive more
+    # than its 450 A clamp through the armature (oracle: (96 V + 16.95 mOhm x 450 A) / 0.239 V s/rad); braking
+    # from 6000 rpm drew 3 kA, 640 Nm.  Below that it brakes, at up to its current clamp, while the speed falls
+    limit_rpm = (96.0 + 0.01695 * 450.0) / 0.239 * RPM_PER_RAD_S
+    assert s.braking_limit_rpm() == pytest.approx(limit_rpm)
+    switch = int(np.argmax(tail[:, L.O_MODE] == L.MODE_SPEED))
+    assert np.all(tail[:switch, L.O_MODE] == L.MODE_OFF) and np.all(tail[switch:, L.O_MODE] == L.MODE_SPEED)
+    assert tail[switch - 1, L.O_SPEED] < limit_rpm <= tail[switch - 2, L.O_SPEED]  # the sample after the first below it
+    assert np.abs(tail[:, L.O_CURRENT]).max() <= 450.0 + 1.0  # within the clamp throughout (1 A: the clamp's own step)
+    assert tail[switch : switch + 2000, L.O_T_DYNO].max() > 50.0
+    assert any("below 4140 rpm the dyno brakes" in str(e["message"]) for e in s.events)
     # after the tail the bench holds: nothing new is simulated until a reset
     assert len(s.advance(500)) == 0 and s.state == "safe"
     s.reset(by="alice", acknowledge=True)
