@@ -273,7 +273,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # Threads that release the GIL around I/O (a POST's SQLite write, the job dispatcher) wait up
         # to one switch interval to get it back from the busy event loop; 1 ms instead of 5 ms.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
-        # few threads: each one more contends for the GIL with this loop, which parses every request and
+        # one thread by default: each one more contends for the GIL with this loop, which parses every request and
         # sends every stream frame (at 40, anyio's default, 50 busy clients held watchers to 3 frames/s)
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         app.state.stream_threads = anyio.CapacityLimiter(STREAM_THREADS)

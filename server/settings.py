@@ -31,12 +31,13 @@ class Settings(BaseSettings):
 
     max_workers: int = Field(default=2, ge=1, le=64, description="simulation worker processes")
     api_threads: int = Field(
-        default=2,
+        default=1,
         ge=1,
         le=256,
         description=(
-            "threads that run the API's blocking work (database queries, files) at once; more wait their turn "
-            "(each thread more contends for the GIL with the event loop that streams: see bench/bench_server.py)"
+            "threads that run the API's blocking work (database queries, files) at once; more wait their turn. "
+            "Each one more contends for the GIL with the event loop that parses requests and sends stream frames: "
+            "under bench/bench_server.py's load 1 thread kept watchers at 20 frames/s, 2 at 9-18, 40 at 3"
         ),
     )
     dask_scheduler: str = Field(
