@@ -492,7 +492,8 @@ class LiveSession:
                     )
                 elif name == "setpoint_rpm":
                     where = " (below the overspeed trip)"
-                raise ConfigError(name, f"{value!r} is outside the allowed range {lo:.1f} to {hi:.1f}{where}")
+                digits = 2 if name == "throttle_deg" else 1  # the throttle's bounds are rounded to 0.01 deg
+                raise ConfigError(name, f"{value!r} is outside the allowed range {lo:.{digits}f} to {hi:.{digits}f}{where}")
         unload = self.unload_condition(dyno_mode, load_torque_nm)
         if unload is not None and not confirm:
             raise InterlockError(unload)
@@ -670,7 +671,11 @@ class LiveSession:
         """
         self._require("safe", "running", "reset")
         if not acknowledge:
-            raise ConfigError("acknowledge", "a reset needs the alarms acknowledged (acknowledge = true)")
+            raise ConfigError(
+                "acknowledge",
+                "a reset needs acknowledge = true, the operator's confirmation that the alarms were seen "
+                "(an acknowledgement sent before does not stand for it)",
+            )
         if not self.tail_done:
             raise CoastDownPendingError(self.tail_remaining_s, self.config.safe_state.tail_s)
         self._record("reset", by)

@@ -214,7 +214,7 @@ def test_the_throttle_offered_at_1000_rpm_held_does_not_trip_the_dyno_current() 
     held = s.rows()[-5000:]
     assert np.abs(held[:, L.O_CURRENT]).max() < 449.0  # oracle: the dyno_current trip level, never reached
     assert held[-1, L.O_THR_CMD] == hi and held[-1, L.O_SPEED] == pytest.approx(1000.0, abs=5.0)
-    with pytest.raises(ConfigError, match=rf"outside the allowed range 0\.0 to {hi:.1f} at 1000 rpm") as info:
+    with pytest.raises(ConfigError, match=rf"outside the allowed range 0\.00 to {hi:.2f} at 1000 rpm") as info:
         s.command(throttle_deg=hi + 0.2)
     assert info.value.field == "throttle_deg"
     assert s.demand.throttle_deg == hi  # refused: nothing changed
@@ -267,7 +267,7 @@ def test_above_the_back_emf_limit_the_throttle_has_a_floor_below_which_the_dyno_
         - p.shaft.friction_nms_per_rad * 3900.0 / RPM_PER_RAD_S
     )
     assert held == pytest.approx(least_nm, abs=0.2) and 10.0 < lo < 18.0 < hi
-    with pytest.raises(ConfigError, match=rf"allowed range {lo:.1f} to {hi:.1f} at 3900 rpm") as info:
+    with pytest.raises(ConfigError, match=rf"allowed range {lo:.2f} to {hi:.2f} at 3900 rpm") as info:
         s.command(throttle_deg=0.0)
     assert info.value.field == "throttle_deg"
     s.command(throttle_deg=lo + 0.5)

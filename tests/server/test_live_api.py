@@ -139,7 +139,7 @@ def test_load_range_is_the_dyno_envelope_at_the_present_speed(client: TestClient
         assert_422(
             client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": above}, headers=hdr),
             "throttle_deg",
-            "outside the allowed range 0.0 to ",
+            "outside the allowed range 0.00 to ",
             " rpm (the torque the dyno holding that speed can absorb or supply)",
         )
     assert client.post(f"/api/runs/{rid}/commands", json={"throttle_deg": thr["max"] - 0.05}, headers=hdr).status_code == 200

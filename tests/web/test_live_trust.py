@@ -133,4 +133,12 @@ def test_the_run_view_lists_skipped_steps_and_fits_the_width(browser, server, sc
         expect(page.locator(".summary")).not_to_contain_text("skipped")
         width = page.evaluate("document.documentElement.scrollWidth")
         assert width <= size[0], f"the run view is {width - size[0]} px too wide at {size[0]}"
+        # the stationary points and the alarms wrap their cells: no column hidden behind a sideways scroll
+        # (found in review: the Acknowledged column was off-screen at 1280, the points table cut at 1920)
+        for box in ("#run-points", "#run-alarms"):
+            if page.locator(box).count():
+                over = page.evaluate(
+                    f"(() => {{ const e = document.querySelector('{box}'); return e.scrollWidth - e.clientWidth; }})()"
+                )
+                assert over <= 1, f"{box} scrolls sideways by {over} px at {size[0]}"
         shot(page, screenshots, f"run-sequence-skipped-{size[0]}")

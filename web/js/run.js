@@ -332,7 +332,7 @@ export async function renderRun(root, id) {
                     ([c, , d]) => `${fmt(p.mean[c], d)} ± ${fmt(Math.abs(p.std[c]) < 1e-9 ? 0 : p.std[c], d + 1)}`,
                   ),
                 ]),
-                { cls: "alarm-tbl" },
+                { cls: "alarm-tbl wrap-cells" },
               ),
             ),
           ]
@@ -371,7 +371,7 @@ export async function renderRun(root, id) {
                       a.cleared_time_s === null ? "—" : fmt(a.cleared_time_s, 3),
                       el("span", { text: ackText(a), title: ackTitle(a) }),
                     ]),
-                    { cls: "alarm-tbl" },
+                    { cls: "alarm-tbl wrap-cells" },
                   ),
                 )
               : el("p", { class: "muted", text: "No alarms." }),

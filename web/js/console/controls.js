@@ -88,7 +88,7 @@ function showRanges(c, ls) {
   setpoint.range.textContent = `allowed ${fmt(sr.min, 0)} … ${fmt(sr.max, 0)} rpm (${held ? `where the dyno holds the throttle's ${fmt(ls.demand.throttle_deg, 1)}°, ` : ""}below the overspeed trip)`;
   setpoint._input.min = sr.min;
   setpoint._input.max = sr.max;
-  thr.range.textContent = `allowed ${fmt(tr.min, 1)} … ${fmt(tr.max, 1)} deg ${at}${held ? " (what the dyno holding the speed absorbs)" : ""}`;
+  thr.range.textContent = `allowed ${fmt(tr.min, 2)} … ${fmt(tr.max, 2)} deg ${at}${held ? " (what the dyno holding the speed absorbs)" : ""}`;
   thr._input.min = slider.min = tr.min;
   thr._input.max = slider.max = tr.max;
   sliderMin.textContent = fmt(tr.min, 0);
