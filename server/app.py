@@ -79,6 +79,9 @@ UPLOAD_FORM_OVERHEAD_BYTES = 1 << 20
 #: Threads of the streams' own blocking work (the run's status at hello, the credential re-check), apart
 #: from the API's, so a stream never waits behind queued requests for a thread.
 STREAM_THREADS = 4
+#: Threads of the live-session control routes (e-stop, stop, commands, lease, ...), apart from the API's,
+#: so a safety action never queues behind exports or uploads.
+CONTROL_THREADS = 2
 #: GIL switch interval of the server process [s] (CPython's default is 5 ms).
 GIL_SWITCH_INTERVAL_S = 0.001
 
@@ -277,6 +280,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # sends every stream frame (at 40, anyio's default, 50 busy clients held watchers to 3 frames/s)
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         app.state.stream_threads = anyio.CapacityLimiter(STREAM_THREADS)
+        app.state.control_threads = anyio.CapacityLimiter(CONTROL_THREADS)
         check_can_start(settings, identity)
         if service.replicas is None:  # SQLite: one server per data dir, so whatever is active was ours
             lock.acquire()  # (raises naming the holder); PostgreSQL replicas share the directory

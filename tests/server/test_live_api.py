@@ -3,6 +3,7 @@ edit: each a 422 naming the field and the rig limit), state, alarms, reset, rang
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import pytest
@@ -224,3 +225,31 @@ def test_a_trip_is_stored_as_a_trip_with_its_limit(client: TestClient) -> None:
     tripped = next(t for t in run["summary"]["transitions"] if t["to_state"] == "tripped")
     assert run["summary"]["trip_time_s"] == tripped["time_s"] > 0.0
     assert all(a["acknowledged_time_s"] is not None for a in acked)
+
+
+def test_an_emergency_stop_does_not_wait_behind_the_apis_busy_thread(client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The API's blocking work runs on one thread (api_threads); the live-control routes have their own.  Found in
+    review: three exports held an e-stop for 10.4 s.  Here a dataset list holds the API's thread until the e-stop
+    has been answered: had the e-stop queued behind it, it would wait out the list's 20 s and the order would flip."""
+    import threading
+
+    rid, hdr = start(client)
+    released, order = threading.Event(), []
+    real = client.app.state.datasets.list  # type: ignore[attr-defined]
+
+    def held_list(**kwargs: Any) -> Any:
+        released.wait(timeout=20)
+        order.append("list")
+        return real(**kwargs)
+
+    monkeypatch.setattr(client.app.state.datasets, "list", held_list)  # type: ignore[attr-defined]
+    busy = threading.Thread(target=lambda: client.get("/api/datasets"))
+    busy.start()
+    time.sleep(0.5)  # the list is in its handler, holding the API's thread
+    assert client.post(f"/api/runs/{rid}/estop", headers=hdr).status_code == 202
+    order.append("estop")
+    released.set()
+    busy.join(timeout=30)
+    assert order == ["estop", "list"], order
+    assert client.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
+    assert wait_terminal(client, rid)["status"] == "e_stopped"
