@@ -967,7 +967,10 @@ def config_error_from_pydantic(doc: Any, exc: pydantic.ValidationError) -> Confi
         msg = "missing discriminator field"
     elif err["type"] == "extra_forbidden":
         key = path.rsplit(".", 1)[-1]
-        close = difflib.get_close_matches(key, _config_field_names(), n=1, cutoff=0.75)
+        known = _fields_at(tuple(err["loc"])[:-1]) or _config_field_names()
+        close = [n for n in known if n.startswith(key + "_")][:1] or difflib.get_close_matches(
+            key, [n for n in known if n != key], n=1, cutoff=0.75
+        )
         msg = "unknown field, not permitted" + (f"; did you mean {close[0]!r}?" if close else "")
     else:
         pair = _PAIR_FIELDS.search(path)
@@ -979,6 +982,39 @@ def config_error_from_pydantic(doc: Any, exc: pydantic.ValidationError) -> Confi
 
 #: Fields that are lists of ``[time_s, value]`` pairs (``throttle.steps.3``, ``dyno.load.points.0.1``).
 _PAIR_FIELDS = re.compile(r"(?:^|\.)(steps|points|user_steps)\.\d+(?:\.\d+)?$")
+
+
+def _fields_at(loc: tuple[Any, ...]) -> tuple[str, ...]:
+    """The field names of the object at pydantic error location ``loc`` (the run kind's tag first).
+
+    Empty when the location cannot be followed in the schema (a union without a tag, say).
+    """
+    schema = _run_schema()
+    defs = schema.get("$defs", {})
+
+    def deref(node: dict[str, Any]) -> dict[str, Any]:
+        while "$ref" in node:
+            node = defs[node["$ref"].rsplit("/", 1)[-1]]
+        return node
+
+    node = deref(schema)
+    for part in loc:
+        mapping = node.get("discriminator", {}).get("mapping", {})
+        if part in mapping:
+            node = deref({"$ref": mapping[part]})
+        elif part in node.get("properties", {}):
+            node = deref(node["properties"][part])
+        elif isinstance(part, int) and isinstance(node.get("items"), dict):
+            node = deref(node["items"])
+        else:
+            return ()
+    return tuple(node.get("properties", {}))
+
+
+@cache
+def _run_schema() -> dict[str, Any]:
+    """The JSON schema of a run document (built once)."""
+    return _adapter.json_schema()
 
 
 @cache
@@ -995,7 +1031,7 @@ def _config_field_names() -> tuple[str, ...]:
             for v in node:
                 walk(v)
 
-    walk(_adapter.json_schema())
+    walk(_run_schema())
     return tuple(sorted(names))
 
 

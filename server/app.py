@@ -28,7 +28,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 import engine_core
 from engine_core import RunConfig
 from server import audit
-from server.connlimits import StreamSlots, limited_http_protocol
+from server.connlimits import StreamSlots, limited_http_protocol, short_close_websocket_protocol
 from server.datalock import DataDirLock
 from server.datasets import DatasetService
 from server.db import Database
@@ -82,6 +82,9 @@ STREAM_THREADS = 4
 #: Threads of the live-session control routes (e-stop, stop, commands, lease, ...), apart from the API's,
 #: so a safety action never queues behind exports or uploads.
 CONTROL_THREADS = 2
+#: Threads of the signal exports (CSV, Parquet), apart from the API's: an export of a long run takes seconds
+#: of chunk encoding, which on the API's one thread queued every other request and export behind it.
+EXPORT_THREADS = 2
 #: GIL switch interval of the server process [s] (CPython's default is 5 ms).
 GIL_SWITCH_INTERVAL_S = 0.001
 
@@ -281,6 +284,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         app.state.stream_threads = anyio.CapacityLimiter(STREAM_THREADS)
         app.state.control_threads = anyio.CapacityLimiter(CONTROL_THREADS)
+        app.state.export_threads = anyio.CapacityLimiter(EXPORT_THREADS)
         check_can_start(settings, identity)
         if service.replicas is None:  # SQLite: one server per data dir, so whatever is active was ours
             lock.acquire()  # (raises naming the holder); PostgreSQL replicas share the directory
@@ -366,7 +370,7 @@ def run(settings: Settings | None = None) -> None:
         host=settings.host,
         port=settings.port,
         log_level="info",
-        ws="websockets-sansio",
+        ws=short_close_websocket_protocol(),
         http=limited_http_protocol(settings.max_incomplete_connections, settings.header_timeout_s, settings.max_header_bytes),
         limit_concurrency=settings.max_connections,
         timeout_keep_alive=5,

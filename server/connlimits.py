@@ -17,6 +17,13 @@ httptools protocol that
   while the server is reading (2050 connections that sent one byte of a 100-byte body held every
   slot of ``max_connections``, and everyone else got 503, for as long as they stayed open).
 
+:func:`short_close_websocket_protocol` builds uvicorn's WebSocket protocol with a short closing
+handshake: after the server's close frame, a client that never answers it is cut off after
+:data:`WS_CLOSE_TIMEOUT_S` rather than uvicorn's 10 s.  Every refused stream (a wrong token, a cap
+reached) ends with the server's close frame, so 15 refused sockets from clients that did not
+answer held 15 of ``max_connections`` for 10 s, and with ``max_connections=10`` everyone else got
+503 for that long.
+
 :class:`StreamSlots` caps the WebSocket streams open at once, in total and per user (the
 stream route holds a slot for as long as its socket is open).
 """
@@ -32,6 +39,7 @@ from typing import Any
 
 from fastapi import Depends, WebSocket
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from server.errors import TooManyRequests, error_body, websocket_refusal
 from server.hardening import SECURITY_HEADERS
@@ -47,6 +55,22 @@ def _headers_too_large(max_header_bytes: int) -> bytes:
     head += [name + b": " + value for name, value in SECURITY_HEADERS]
     head.append(b"content-length: %d" % len(body))
     return b"\r\n".join(head) + b"\r\n\r\n" + body
+
+
+#: How long the server waits for a client's answer to its close frame before it closes the TCP
+#: connection [s]: a client on loopback or a lab network answers within milliseconds.
+WS_CLOSE_TIMEOUT_S = 2.0
+
+
+def short_close_websocket_protocol(close_timeout_s: float = WS_CLOSE_TIMEOUT_S) -> type[WebSocketsSansIOProtocol]:
+    """uvicorn's sans-I/O WebSocket protocol with a ``close_timeout_s`` closing handshake (see the module docstring)."""
+
+    class ShortCloseWebSocketProtocol(WebSocketsSansIOProtocol):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.close_timeout = close_timeout_s
+
+    return ShortCloseWebSocketProtocol
 
 
 #: Bytes read and dropped after a 431 before the connection is closed regardless [bytes].

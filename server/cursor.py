@@ -23,9 +23,11 @@ from __future__ import annotations
 import base64
 import hashlib
 import json
+import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import ColumnElement, and_, or_, tuple_, union_all
@@ -238,30 +240,59 @@ def encode_cursor(sort: str, value: Any, run_id: str, scope: str = "") -> str:
     return base64.urlsafe_b64encode(raw).decode().rstrip("=")
 
 
+#: What a cursor's id may be: the ids this server makes (run, dataset and model ids).
+_CURSOR_ID = re.compile(r"[0-9A-Za-z_-]{1,40}")
+
+
+def _sort_value(key: ListSort, value: Any) -> Any:
+    """The cursor's sort value as the column holds it; ``ValueError`` for anything a cursor of ``key`` never carries."""
+    if value is None:
+        if not key.nullable:
+            raise ValueError("a NULL sort value for a column that is never NULL")
+        return None
+    if key.column == "created_at":
+        if not isinstance(value, str):
+            raise ValueError("a created_at cursor holds an ISO 8601 time")
+        when = datetime.fromisoformat(value)
+        return when.replace(tzinfo=UTC) if when.tzinfo is None else when
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError("a duration cursor holds a finite number")
+    return float(value)
+
+
 def decode_cursor(token: str, sort: str, scope: str = "") -> tuple[Any, str]:
-    """``(value, id)`` of a cursor made for ``sort`` in list ``scope`` (:func:`list_scope`); a 422 naming ``cursor`` for anything else."""
+    """``(value, id)`` of a cursor made for ``sort`` in list ``scope`` (:func:`list_scope`); a 422 naming ``cursor`` for anything else.
+
+    Only what :func:`encode_cursor` writes is taken: a tampered token (an id with characters no id
+    has, a naive or malformed time, a NaN, infinite or non-numeric duration) is refused here rather
+    than reaching the database.
+    """
     if sort not in KEYSET_SORTS:
         raise Unprocessable(f"a cursor pages only the sorts {', '.join(KEYSET_SORTS)}; not sort={sort}", field="cursor")
     key = KEYSET_SORTS[sort]
     bad = Unprocessable("not a cursor of this list; pass next_cursor of the previous page unchanged", field="cursor")
     try:
-        made_for, value, run_id, made_in = json.loads(base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)))
+        fields = json.loads(base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)), parse_constant=_no_constant)
+        made_for, value, run_id, made_in = fields
     except (ValueError, TypeError) as exc:
         raise bad from exc
     if made_for != sort:
-        raise Unprocessable(f"this cursor was made for sort={made_for}, not sort={sort}", field="cursor")
+        if isinstance(made_for, str) and made_for in KEYSET_SORTS:
+            raise Unprocessable(f"this cursor was made for sort={made_for}, not sort={sort}", field="cursor")
+        raise bad
     if made_in != scope:
         raise Unprocessable(
             "this cursor pages a list with other filters; give the filters of the page it came from, or no cursor",
             field="cursor",
         )
+    if not isinstance(run_id, str) or _CURSOR_ID.fullmatch(run_id) is None:
+        raise bad
     try:
-        if value is None and not key.nullable:
-            raise ValueError("a NULL sort value for a column that is never NULL")
-        if value is not None:
-            value = datetime.fromisoformat(value) if key.column == "created_at" else float(value)
-        if not isinstance(run_id, str):
-            raise TypeError("the id of a cursor is a string")
-    except (ValueError, TypeError) as exc:
+        return _sort_value(key, value), run_id
+    except ValueError as exc:
         raise bad from exc
-    return value, run_id
+
+
+def _no_constant(name: str) -> None:
+    """``json.loads`` hook: ``NaN`` and ``Infinity`` are not JSON, and no cursor holds them."""
+    raise ValueError(f"{name} in a cursor")

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator, Callable, Iterator
 from datetime import datetime
 from typing import Annotated, Any
 
+import anyio
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
@@ -212,15 +214,28 @@ def get_signals(
     return service.signals.window(run_id, channels=channels, t0=t0, t1=t1, max_points=max_points)
 
 
+async def _export(
+    request: Request, produce: Callable[[str], tuple[str, Iterator[bytes]]], run_id: str, media_type: str
+) -> StreamingResponse:
+    """A signal export whose file reading and chunk encoding run on the exports' own threads (``app.state.export_threads``)."""
+    limiter = request.app.state.export_threads
+    name, body = await anyio.to_thread.run_sync(produce, run_id, limiter=limiter)
+
+    async def chunks() -> AsyncIterator[bytes]:
+        while (chunk := await anyio.to_thread.run_sync(next, body, None, limiter=limiter)) is not None:
+            yield chunk
+
+    return StreamingResponse(chunks(), media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+
 @router.get(
     "/{run_id}/export.csv",
     response_class=StreamingResponse,
     responses={200: {"content": {"text/csv": {}}}, 404: {}, 409: {}},
     dependencies=[require("viewer")],
 )
-def export_csv(run_id: str, service: Service) -> StreamingResponse:
-    name, body = service.signals.export_csv(run_id)
-    return StreamingResponse(body, media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'})
+async def export_csv(run_id: str, service: Service, request: Request) -> StreamingResponse:
+    return await _export(request, service.signals.export_csv, run_id, "text/csv")
 
 
 @router.get(
@@ -229,11 +244,8 @@ def export_csv(run_id: str, service: Service) -> StreamingResponse:
     responses={200: {"content": {"application/vnd.apache.parquet": {}}}, 404: {}, 409: {}},
     dependencies=[require("viewer")],
 )
-def export_parquet(run_id: str, service: Service) -> StreamingResponse:
-    name, body = service.signals.export_parquet(run_id)
-    return StreamingResponse(
-        body, media_type="application/vnd.apache.parquet", headers={"Content-Disposition": f'attachment; filename="{name}"'}
-    )
+async def export_parquet(run_id: str, service: Service, request: Request) -> StreamingResponse:
+    return await _export(request, service.signals.export_parquet, run_id, "application/vnd.apache.parquet")
 
 
 @router.get(

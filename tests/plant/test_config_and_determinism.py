@@ -99,3 +99,19 @@ def test_live_load_command_is_checked_against_the_dyno_envelope() -> None:
         s.command(load_torque_nm=120.0)
     # 98 % of the 449 A dyno_current trip times Kt (0.21 Nm/A): a held load stays under the trip, not at the 450 A clamp
     assert exc.value.field == "load_torque_nm" and "-92.4 to 92.4" in exc.value.message, exc.value.message
+
+
+@pytest.mark.parametrize(
+    ("doc", "field", "suggestion"),
+    [
+        # found in review: a live document's duration_s was answered "did you mean 'duration_s'?"
+        ({"kind": "live", "duration_s": 5}, "duration_s", "max_duration_s"),
+        ({"kind": "bench", "duraton_s": 5}, "duraton_s", "duration_s"),
+        # a name without its unit suffix: the field of that object that carries it
+        ({"kind": "cruise", "plant": {"shaft": {"inertia": 0.15}}}, "plant.shaft.inertia", "inertia_kgm2"),
+    ],
+)
+def test_an_unknown_field_is_matched_against_the_fields_of_its_own_object(doc: dict, field: str, suggestion: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_run_config(doc)
+    assert exc.value.field == field and f"did you mean {suggestion!r}?" in str(exc.value), str(exc.value)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import time
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -145,6 +146,41 @@ def test_signals_decimation_keeps_peaks_and_exports(client: TestClient) -> None:
     assert json.loads(meta[b"enginebench.config"])["throttle"]["steps"] == [[1.0, 15.0], [2.0, 5.0]]
     assert meta[b"enginebench.engine_core_version"] == b"0.1.0"
     assert table.schema.field("speed_rpm").metadata == {b"unit": b"rpm"}
+
+
+def test_an_export_runs_on_its_own_threads_not_the_apis(client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The API's blocking work runs on one thread (api_threads); exports have their own.  Found in review: exports
+    encoded their chunks on the API's thread, so every other request queued behind a long one.  Here an export's
+    chunk is held until the list has been answered: had the list queued behind it, the order would flip."""
+    import threading
+
+    rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 1.0}).json()["id"]
+    assert wait_terminal(client, rid)["status"] == "succeeded"
+    released, order = threading.Event(), []
+    signals = client.app.state.service.signals  # type: ignore[attr-defined]
+    real = signals.export_csv
+
+    def held_export(run_id: str) -> Any:
+        name, body = real(run_id)
+
+        def chunks() -> Any:
+            released.wait(timeout=20)
+            order.append("export")
+            yield from body
+
+        return name, chunks()
+
+    monkeypatch.setattr(signals, "export_csv", held_export)
+    exported: list[int] = []
+    busy = threading.Thread(target=lambda: exported.append(len(client.get(f"/api/runs/{rid}/export.csv").text.splitlines())))
+    busy.start()
+    time.sleep(0.5)  # the export's first chunk is being made, on an export thread
+    assert client.get("/api/runs").status_code == 200
+    order.append("list")
+    released.set()
+    busy.join(timeout=30)
+    assert order == ["list", "export"], order
+    assert exported == [1001]  # header + 1000 samples at 1 kHz: the held export still completes
 
 
 def test_rerun_reproduces_signals(client: TestClient) -> None:

@@ -9,6 +9,8 @@ PostgreSQL, the trigram GIN indexes for ``q`` (``pg_trgm`` is installed on the t
 
 from __future__ import annotations
 
+import base64
+import json
 import sqlite3
 import uuid
 from collections.abc import Iterator
@@ -186,6 +188,49 @@ def test_bad_cursors_are_422_naming_cursor(client: TestClient) -> None:
     bench = client.get("/api/runs", params={"limit": 5, "kind": "bench"}).json()["next_cursor"]
     assert client.get("/api/runs", params={"limit": 5, "kind": "bench", "cursor": bench}).status_code == 200
     assert client.get("/api/runs", params={"limit": 5, "cursor": bench}).status_code == 422
+
+
+def _token(*fields: Any) -> str:
+    """A cursor token holding ``fields`` as :func:`server.cursor.encode_cursor` lays them out (a forged one)."""
+    return base64.urlsafe_b64encode(json.dumps(list(fields)).encode()).decode().rstrip("=")
+
+
+def test_tampered_cursors_are_422_never_500(client: TestClient) -> None:
+    """Forged tokens a client could build by hand are refused before they reach the database.
+
+    Before the strict decode, a naive time was a 500 (comparing naive with aware times), a lone
+    surrogate in the id a 500 (UnicodeEncodeError in the driver), and NaN, 1e999, ``true`` or a NUL
+    in the id were taken as sort values.
+    """
+    _seed(client, 12)
+    page = client.get("/api/runs", params={"limit": 5}).json()
+    made_for, value, run_id, made_in = json.loads(base64.urlsafe_b64decode(page["next_cursor"] + "=="))
+    forged_raw = [
+        base64.urlsafe_b64encode(f'["-created_at","{value}","\\ud800","{made_in}"]'.encode()).decode(),
+        base64.urlsafe_b64encode(f'["-duration",NaN,"{run_id}","{made_in}"]'.encode()).decode(),
+    ]
+    for token, sort in (
+        (_token(made_for, "2026-01-01T00:00:00+00:00", run_id + "\x00", made_in), "-created_at"),
+        (_token(made_for, "2026-01-01 00:00", "a" * 41, made_in), "-created_at"),
+        (_token(made_for, "yesterday", run_id, made_in), "-created_at"),
+        (_token(made_for, 12.5, run_id, made_in), "-created_at"),
+        (_token("-duration", True, run_id, made_in), "-duration"),
+        (_token("-duration", 1e308 * 10, run_id, made_in), "-duration"),
+        (_token("-duration", "3", run_id, made_in), "-duration"),
+        (_token("-duration", None, run_id, made_in), "-duration"),
+        (_token("-duration", 3.0, 7, made_in), "-duration"),
+        (_token(["-duration"], 3.0, run_id, made_in), "-duration"),
+        (forged_raw[0], "-created_at"),
+        (forged_raw[1], "-duration"),
+    ):
+        r = client.get("/api/runs", params={"cursor": token, "sort": sort})
+        assert r.status_code == 422 and r.json()["error"]["field"] == "cursor", (token, r.text)
+    # a naive time is taken as UTC (as created_after is), so a hand-made cursor at a time still pages
+    naive = _token(made_for, value.replace("+00:00", ""), run_id, made_in)
+    assert (
+        client.get("/api/runs", params={"cursor": naive, "limit": 5}).json()["items"]
+        == (client.get("/api/runs", params={"cursor": page["next_cursor"], "limit": 5}).json()["items"])
+    )
 
 
 def _statements(client: TestClient, monkeypatch: pytest.MonkeyPatch, params: dict[str, Any]) -> list[tuple[str, Any]]:

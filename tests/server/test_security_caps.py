@@ -363,3 +363,39 @@ def test_a_refused_stream_is_accepted_told_why_and_closed_4401_over_a_real_serve
         assert error["type"] == "error" and error["error"]["status"] == 401 and error["error"]["field"] == "Authorization"
         assert closed.value.rcvd is not None and closed.value.rcvd.code == 4401
         assert "authentication required" in closed.value.rcvd.reason
+
+
+def _refused_upgrade(port: int) -> socket.socket:
+    """A raw WebSocket upgrade to a stream that does not exist; the socket then never answers the server."""
+    s = socket.create_connection(("127.0.0.1", port))
+    s.sendall(
+        b"GET /api/runs/nope/stream HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n" % port
+    )
+    return s
+
+
+def test_a_client_that_never_answers_the_close_frame_is_cut_off_after_the_short_close_timeout(tmp_path: Path) -> None:
+    """Found in review: every refused stream ends with the server's close frame, and uvicorn waited 10 s for
+    the client's answer; 15 refused sockets that never answered held 15 of ``max_connections`` (10 here),
+    and every other request got 503 for those 10 s.  Now the server closes each after WS_CLOSE_TIMEOUT_S
+    (2 s): all are closed within 6 s (10 s before), and the list answers again."""
+    from server.connlimits import WS_CLOSE_TIMEOUT_S
+
+    with _served(tmp_path, {"ENGINEBENCH_MAX_CONNECTIONS": "10"}) as (base, port):
+        t0 = time.monotonic()
+        socks = [_refused_upgrade(port) for _ in range(8)]
+        try:
+            for s in socks:
+                s.settimeout(WS_CLOSE_TIMEOUT_S + 4)
+                data = b""
+                while chunk := s.recv(65536):  # read the 101, the error message, the close frame; then EOF
+                    data += chunk
+                assert data.startswith(b"HTTP/1.1 101") and b"\x88" in data, data[:200]
+                assert b"not_found" in data and (4404).to_bytes(2, "big") in data
+            closed_s = time.monotonic() - t0
+        finally:
+            for s in socks:
+                s.close()
+        assert closed_s < WS_CLOSE_TIMEOUT_S + 4, closed_s
+        assert httpx.get(f"{base}/api/runs", timeout=10).status_code == 200
