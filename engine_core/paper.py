@@ -63,9 +63,10 @@ def comparison_notes(
     notes: dict[str, str] = {}
     if effective_damping_nms_per_rad:
         lo, hi = min(effective_damping_nms_per_rad), max(effective_damping_nms_per_rad)
+        damping = f"{lo:.2f}" if round(lo, 2) == round(hi, 2) else f"{lo:.2f}-{hi:.2f}"
         notes["cruise"] = (
             f"Our engine damps speed changes far more than the paper's shaft friction alone (effective damping "
-            f"{lo:.2f}-{hi:.2f} against {PAPER_SHAFT_FRICTION_NMS_PER_RAD} Nm·s/rad, measured from the simulator), "
+            f"{damping} against {PAPER_SHAFT_FRICTION_NMS_PER_RAD} Nm·s/rad, measured from the simulator), "
             "so our deviations are several times smaller."
         )
     notes |= {

@@ -28,6 +28,13 @@ def significant(value: float, digits: int = 3) -> str:
     return f"{value:.{max(decimals, 0)}f}"
 
 
+def _ms(ms: float | None, unstable: int, width: int) -> str:
+    """An Ms column: the number, "unstable" when a checked loop is (Ms unbounded), "—" when not checked."""
+    if ms is not None:
+        return f"{ms:{width}.2f}"
+    return f"{'unstable' if unstable else '—':>{width}s}"
+
+
 def paper_table_text(summary: dict[str, Any]) -> str:
     """The paper's tables side by side with ours (ratio = ours / paper), plus the robustness table."""
     p = summary["paper"]
@@ -72,8 +79,8 @@ def paper_table_text(summary: dict[str, Any]) -> str:
                 if ref
                 else "—"
             )
-            ms_s = (f"{e['ms']:6.2f}" if e.get("ms") is not None else "     —") + (
-                f"{e['ms_between_points']:10.2f}" if e.get("ms_between_points") is not None else "         —"
+            ms_s = _ms(e.get("ms"), e.get("unstable_loops", 0), 6) + _ms(
+                e.get("ms_between_points"), e.get("unstable_loops_between_points", 0), 10
             )
             lines.append(
                 f"  {ramp + ' ' + CONTROLLER_LABELS.get(c, c):<42s}{ms_s}{e['max_deviation_rpm']:9.2f} / {e['rmse_rpm']:5.2f}"
@@ -90,13 +97,15 @@ def paper_table_text(summary: dict[str, Any]) -> str:
     if rob:
         kinds = rob["controllers"]
         lines.append(f"Robustness ({rob['duration_s']:g} s runs): max deviation / RMSE [rpm]")
-        lines.append(f"  {'scenario':<44s}" + "".join(f"{CONTROLLER_LABELS.get(k, k):>22s}" for k in kinds))
+        width = max(44, *(len(sc["description"]) + 1 for sc in rob["scenarios"].values()))
+        lines.append(f"  {'scenario':<{width}s}" + "".join(f"{CONTROLLER_LABELS.get(k, k):>22s}" for k in kinds))
         for sc in rob["scenarios"].values():
             cells = "".join(
                 f"{c['max_deviation_rpm']:12.2f} / {c['rmse_rpm']:6.2f}" + ("" if c["status"] == "succeeded" else "!")
                 for c in (sc["controllers"][k] for k in kinds)
             )
-            lines.append(f"  {sc['description']:<44s}{cells}")
+            lines.append(f"  {sc['description']:<{width}s}{cells}")
+        lines.extend(f"Note: {note}" for note in rob.get("notes", []))
     for note in summary.get("comparison_notes", {}).values():
         lines.append(f"Note: {note}")
     lines.append(

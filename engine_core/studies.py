@@ -225,12 +225,24 @@ def with_controller_ms(metrics: dict[str, Any], design: CruiseDesign) -> dict[st
     """Each controller's metrics with its Ms beside them.
 
     The worst Ms at the scheduling points (``ms``) and between them (``ms_between_points``,
-    the interpolated controller on both neighbouring models).
+    the interpolated controller on both neighbouring models); ``None`` where a checked loop is
+    unstable, and ``unstable_loops`` / ``unstable_loops_between_points`` count those loops.
     """
-    ms = design.controller_ms()
-    grid = design.controller_ms(between_points=True) if len(design.points) > 1 else {}
+    ms, unstable = design.controller_ms(), design.controller_unstable()
+    several = len(design.points) > 1
+    grid = design.controller_ms(between_points=True) if several else {}
+    grid_unstable = design.controller_unstable(between_points=True) if several else {}
     return {
-        load: {kind: {**m, "ms": ms.get(kind), "ms_between_points": grid.get(kind)} for kind, m in per.items()}
+        load: {
+            kind: {
+                **m,
+                "ms": ms.get(kind),
+                "ms_between_points": grid.get(kind),
+                "unstable_loops": unstable.get(kind, 0),
+                "unstable_loops_between_points": grid_unstable.get(kind, 0),
+            }
+            for kind, m in per.items()
+        }
         for load, per in metrics.items()
     }
 

@@ -287,10 +287,17 @@ class ControllerMetrics(_Doc):
     max_throttle_rate_deg_per_s: float = Field(
         description="peak |d throttle / dt| of the command [deg/s], unrounded (shown to 3 significant digits)"
     )
+    rate_limited_fraction: float | None = Field(
+        default=None, description="share of control steps the command moved at its rate limit (None: stored before it was kept)"
+    )
     saturation_time_s: float
     status: str
     ms: float | None = Field(default=None, description="worst Ms at the scheduling points")
     ms_between_points: float | None = Field(default=None, description="worst Ms of the interpolated controller between points")
+    unstable_loops: int = Field(default=0, description="checked loops at the scheduling points that are unstable (ms is None)")
+    unstable_loops_between_points: int = Field(
+        default=0, description="checked loops between the points that are unstable (ms_between_points is None)"
+    )
 
 
 class RobustnessMetrics(_Doc):
@@ -301,6 +308,7 @@ class RobustnessMetrics(_Doc):
     recovery_time_s: float | None
     recovered: bool
     max_throttle_rate_deg_per_s: float
+    rate_limited_fraction: float | None = Field(default=None, description="share of control steps at the rate limit")
     status: str
 
 
@@ -318,6 +326,10 @@ class RobustnessStudy(_Doc):
     controllers: list[str]
     scenarios: dict[str, RobustnessScenario]
     controller_ms: dict[str, float | None] = Field(description="each controller's Ms at the scheduling points")
+    controller_ms_between_points: dict[str, float | None] | None = Field(
+        default=None, description="each controller's worst Ms between the points (None: one point, or stored before it was kept)"
+    )
+    notes: list[str] = Field(default_factory=list, description="one sentence per row the table alone would mislead on")
 
 
 class PIDGainsDoc(_Doc):
@@ -332,7 +344,7 @@ class PIDGainsDoc(_Doc):
 class LoopReportDoc(_Doc):
     """Margins, Ms and closed-loop poles of one speed loop."""
 
-    ms: float
+    ms: float | None = Field(description="sensitivity peak; null when the closed loop is unstable (Ms unbounded)")
     gain_margin: float
     phase_margin_deg: float
     crossover_rad_s: float
@@ -389,7 +401,7 @@ class CombinedCheck(_Doc):
 
     throttle_deg: float
     model_throttle_deg: float
-    ms: float
+    ms: float | None = Field(description="sensitivity peak; null when the closed loop is unstable (Ms unbounded)")
     stable: bool
     largest_pole_abs: float
     on_grid: bool

@@ -18,6 +18,7 @@ check: the controller of an operating point against each plant it may meet there
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -27,7 +28,7 @@ from scipy import signal
 
 from engine_core.control.disturbance_observer import ObserverDesign, combined_loop_response
 from engine_core.control.gain_schedule import GainSchedule
-from engine_core.control.loop import SpeedLoopPlant, pid_response
+from engine_core.control.loop import SpeedLoopPlant, finite_or_none, pid_response
 from engine_core.control.pid import PIDGains
 
 #: Interior throttles checked per segment between two scheduling points (fractions of the segment).
@@ -47,8 +48,8 @@ class CombinedLoopCheck:
     flagged: bool
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return dict(self.__dict__)
+        """JSON-ready form (an unstable loop's infinite Ms as ``null``)."""
+        return {**self.__dict__, "ms": finite_or_none(self.ms)}
 
 
 Ss = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -176,6 +177,8 @@ def check_point(
     poles = np.linalg.eigvals(closed_loop_matrix(_plant_ss(plant), gains, observers, float(plant.engine.dt)))
     largest = float(np.max(np.abs(poles))) if poles.size else 0.0
     stable = bool(largest < 1.0) and bool(np.isfinite(ms))
+    if not stable:
+        ms = math.inf  # an unstable loop has no sensitivity peak (see LoopReport)
     return CombinedLoopCheck(throttle_deg, model_throttle_deg, ms, stable, largest, on_grid, bool(not stable or ms > ms_bound))
 
 

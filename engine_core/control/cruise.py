@@ -38,7 +38,7 @@ from engine_core.control.cruise_loop import simulate_cruise_loop
 from engine_core.control.cruise_metrics import cruise_metrics
 from engine_core.control.disturbance_observer import ObserverDesign, combined_loop_response, design_observer, slow_pair_rad_s
 from engine_core.control.gain_schedule import GainSchedule
-from engine_core.control.loop import LoopReport, SpeedLoopPlant, analyse_pid, pid_response
+from engine_core.control.loop import LoopReport, SpeedLoopPlant, analyse_pid, finite_or_none, ms_text, pid_response
 from engine_core.control.model_gate import fit_floor_percent, require_design_quality
 from engine_core.control.pid import PIDGains
 from engine_core.control.tuning import fine_grid, tune_pid
@@ -97,8 +97,8 @@ class CruiseDesign:
     checks: dict[str, tuple[CombinedLoopCheck, ...]] = field(default_factory=dict)
     gates: tuple[dict[str, Any], ...] = ()
 
-    def controller_ms(self, *, between_points: bool = False) -> dict[str, float]:
-        """The worst Ms of each controller kind at its scheduling points.
+    def controller_ms(self, *, between_points: bool = False) -> dict[str, float | None]:
+        """The worst Ms of each controller kind at its scheduling points (``None``: a loop is unstable).
 
         With ``between_points``: on the interpolated grid, each grid controller on both neighbouring models.
         """
@@ -107,6 +107,15 @@ class CruiseDesign:
             out[kind] = max(c.ms for c in checks if c.on_grid != between_points)
         out.setdefault("gain_scheduled", max(p.report.ms for p in self.points))
         out["gain_scheduled_dob_measured"] = out["gain_scheduled"]  # a measured-load DOB is feed-forward: the loop is the PID's
+        return {kind: finite_or_none(ms) for kind, ms in out.items()}
+
+    def controller_unstable(self, *, between_points: bool = False) -> dict[str, int]:
+        """How many of each controller kind's checked loops are unstable (where :meth:`controller_ms` is ``None``)."""
+        out = {"fixed_pid": int(not self.fixed_report.stable)}
+        for kind, checks in self.checks.items():
+            out[kind] = sum(not c.stable for c in checks if c.on_grid != between_points)
+        out.setdefault("gain_scheduled", sum(not p.report.stable for p in self.points))
+        out["gain_scheduled_dob_measured"] = out["gain_scheduled"]
         return out
 
     def flagged(self) -> list[str]:
@@ -118,7 +127,7 @@ class CruiseDesign:
                     where = f"{c.throttle_deg:g} deg" + (
                         "" if c.on_grid else f" (interpolated, on the {c.model_throttle_deg:g} deg model)"
                     )
-                    lines.append(f"{CONTROLLER_LABELS[kind]} at {where}: Ms {c.ms:.2f}" + ("" if c.stable else ", unstable"))
+                    lines.append(f"{CONTROLLER_LABELS[kind]} at {where}: Ms {ms_text(c.ms)}")
         return lines
 
     def ms_bound(self, kind: str) -> float:
@@ -147,7 +156,7 @@ class CruiseDesign:
                 f"{CONTROLLER_LABELS[kind]}: {len(bad)} of {len(checks)} checked loops above the stated bound "
                 f"Ms <= {self.ms_bound(kind):.2f}"
                 + (f" ({n_unstable} unstable)" if n_unstable else "")
-                + f", worst Ms {worst.ms:.2f} at {where}"
+                + f", worst Ms {ms_text(worst.ms)} at {where}"
             )
         return lines
 
@@ -166,13 +175,13 @@ class CruiseDesign:
                     "ss_fit_percent_steps": p.identification["methods"]["ss"].get("fit_percent_steps"),
                     "tf_fit_percent_steps": p.identification["methods"]["tf"].get("fit_percent_steps"),
                     "ss_zeros": p.identification["methods"]["ss"].get("zeros"),
-                    "ms_with_dob_single": self.observer_ms["single"][j],
-                    "ms_with_dob_scheduled": self.observer_ms["scheduled"][j],
-                    "ms_with_dob": self.observer_ms[dob_key][j],
+                    "ms_with_dob_single": finite_or_none(self.observer_ms["single"][j]),
+                    "ms_with_dob_scheduled": finite_or_none(self.observer_ms["scheduled"][j]),
+                    "ms_with_dob": finite_or_none(self.observer_ms[dob_key][j]),
                     "dob_stable": dob_checks[p.throttle_deg].stable if p.throttle_deg in dob_checks else None,
                     "dob_flagged": dob_checks[p.throttle_deg].flagged if p.throttle_deg in dob_checks else None,
                     "matched_gains": self.matched.gains[j].__dict__ if self.matched else None,
-                    "matched_ms": self.matched_reports[j].ms if self.matched_reports else None,
+                    "matched_ms": finite_or_none(self.matched_reports[j].ms) if self.matched_reports else None,
                     "effective_damping_nms_per_rad": p.identification.get("effective_damping_nms_per_rad"),
                     "hand_edited": bool(p.identification.get("hand_edited", False)),
                     "gate": self.gates[j] if self.gates else None,
@@ -469,4 +478,4 @@ def simulate_cruise(
         else None
     )
     result = simulate_cruise_loop(bench_cfg, CruiseController(design, kind, speed, thr0, load0, 1e-3, table))
-    return result, cruise_metrics(result, speed, band_rpm, cfg.max_throttle_deg)
+    return result, cruise_metrics(result, speed, band_rpm, cfg.max_throttle_deg, cfg.throttle_rate_deg_per_s)

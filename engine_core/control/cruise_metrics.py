@@ -4,9 +4,12 @@ Recovery time.  A band crossing is a fragile event: a speed hovering at the band
 one encoder-noise spike, would move "the last sample outside the band" by the length of the
 whole ramp.  So:
 
-* excursions outside the band are counted only when they last at least ``min_dwell_s``,
-  and gaps inside the band shorter than ``min_dwell_s`` do not end an excursion (chatter at
-  the edge is one excursion);
+* gaps inside the band shorter than ``min_dwell_s`` do not end an excursion, so chatter at
+  the edge is one excursion; it is counted when it lasts at least ``min_dwell_s`` and either
+  holds one stretch outside at least ``min_dwell_s`` long or spends at least
+  :data:`CHATTER_OUTSIDE_FRACTION` of its time outside.  A train of 1 ms noise spikes (3 % of
+  the samples outside, every gap shorter than the dwell) is then no excursion; counted whole,
+  it had moved the recovery from 1.4 s to 10.0 s;
 * the clock starts when the load stops changing (the end of a ramp, the last step): the
   controller cannot have recovered while the disturbance is still moving;
 * ``recovery_time_s`` is the end of the last counted excursion after that instant (0 when
@@ -27,6 +30,10 @@ from engine_core.simulation import SimulationResult
 #: (4 ms), so a noise spike never counts, yet a tenth of the shortest load transient (0.5 s)
 #: of the paper's profiles, so a real excursion always does.
 MIN_DWELL_S = 0.05
+#: Share of its time a chattering excursion (short stretches outside, short gaps inside) must spend
+#: outside the band to count: a speed hovering at the band's edge under noise is outside about half
+#: the time, isolated noise spikes a few per cent of it.
+CHATTER_OUTSIDE_FRACTION = 0.2
 
 
 @dataclass(frozen=True)
@@ -52,12 +59,20 @@ def recovery(
     """Robust recovery time (see the module docstring) of ``error_rpm`` sampled at ``time_s``."""
     dt = float(time_s[1] - time_s[0]) if len(time_s) > 1 else 1e-3
     n_dwell = max(round(min_dwell_s / dt), 1)
-    outside = np.abs(error_rpm) > band_rpm
-    # Close short gaps inside the band, then drop short excursions.
+    raw = np.abs(error_rpm) > band_rpm
+    outside = raw.copy()
+    # Close short gaps inside the band, then keep the excursions that are long and really outside.
     for a, b in _runs(~outside):
         if b - a < n_dwell and a > 0 and b < len(outside):
             outside[a:b] = True
-    counted = [(a, b) for a, b in _runs(outside) if b - a >= n_dwell]
+    long_runs = [(a, b) for a, b in _runs(raw) if b - a >= n_dwell]
+
+    def counts(a: int, b: int) -> bool:
+        if b - a < n_dwell:
+            return False
+        return any(a <= x < b for x, _ in long_runs) or raw[a:b].mean() >= CHATTER_OUTSIDE_FRACTION
+
+    counted = [(a, b) for a, b in _runs(outside) if counts(a, b)]
     after = [(a, b) for a, b in counted if time_s[b - 1] >= load_settled_s]
     if not after:
         return Recovery(0.0, True, load_settled_s)
@@ -72,8 +87,14 @@ def load_settled_s(time_s: np.ndarray, load_nm: np.ndarray, tol_nm: float = 1e-6
     return float(time_s[moving[-1] + 1]) if len(moving) else float(time_s[0])
 
 
-def cruise_metrics(result: SimulationResult, speed_rpm: float, band_rpm: float, max_throttle_deg: float) -> dict[str, Any]:
-    """Max deviation, reference-tracking RMSE (Eq. 27), recovery time, peak throttle, saturation time, throttle rate."""
+def cruise_metrics(
+    result: SimulationResult, speed_rpm: float, band_rpm: float, max_throttle_deg: float, throttle_rate_deg_per_s: float
+) -> dict[str, Any]:
+    """Max deviation, reference-tracking RMSE (Eq. 27), recovery time, peak throttle, saturation time, throttle rate.
+
+    ``rate_limited_fraction`` is the share of control steps the throttle command moved at its rate
+    limit ``throttle_rate_deg_per_s`` (within 1 %).
+    """
     ch = result.channels
     t = ch["time_s"]
     err = ch["speed_rpm"] - speed_rpm
@@ -91,6 +112,9 @@ def cruise_metrics(result: SimulationResult, speed_rpm: float, band_rpm: float, 
         "min_dwell_s": MIN_DWELL_S,
         "peak_throttle_deg": float(np.max(thr)),
         "max_throttle_rate_deg_per_s": float(np.max(np.abs(np.diff(thr))) / dt) if len(thr) > 1 else 0.0,
+        "rate_limited_fraction": float(np.mean(np.abs(np.diff(thr)) / dt >= 0.99 * throttle_rate_deg_per_s))
+        if len(thr) > 1
+        else 0.0,
         "saturation_time_s": float(np.sum((thr >= max_throttle_deg - 1e-9) | (thr <= 1e-9)) * dt),
         "status": result.status,
     }

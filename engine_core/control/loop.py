@@ -12,6 +12,7 @@ which also covers models whose pure delay leaves poles at z = 0.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -152,7 +153,12 @@ def pid_system(gains: PIDGains) -> ct.TransferFunction:
 
 @dataclass(frozen=True)
 class LoopReport:
-    """Robustness of one loop: margins, sensitivity peak, crossover, closed-loop poles."""
+    """Robustness of one loop: margins, sensitivity peak, crossover, closed-loop poles.
+
+    ``ms`` is infinite for an unstable closed loop: its sensitivity has an unstable pole, so the
+    peak of ``|S|`` on a frequency grid is not a sensitivity peak at all (1.55 was reported for a
+    loop whose nonlinear run oscillated at 630 rpm peak to peak).  JSON carries it as ``null``.
+    """
 
     ms: float
     gain_margin: float
@@ -165,7 +171,7 @@ class LoopReport:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (poles as [re, im] pairs)."""
         return {
-            "ms": self.ms,
+            "ms": finite_or_none(self.ms),
             "gain_margin": self.gain_margin,
             "phase_margin_deg": self.phase_margin_deg,
             "crossover_rad_s": self.crossover_rad_s,
@@ -221,7 +227,17 @@ def analyse_loop(plant: LoopPlant, controller_response: np.ndarray, omega: np.nd
         poles = tuple(complex(p) for p in ct.poles(cl))
         stable = bool(np.all(np.abs(poles) < 1.0)) if plant.discrete else bool(np.all(np.real(poles) < 0.0))
     stable = stable and bool(np.isfinite(gm) or np.isinf(gm))
-    return LoopReport(ms, float(gm), float(pm), float(wc), poles, stable, "z" if plant.discrete else "s")
+    return LoopReport(ms if stable else math.inf, float(gm), float(pm), float(wc), poles, stable, "z" if plant.discrete else "s")
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value``, or ``None`` for an infinite one (an unstable loop's Ms): JSON has no infinity."""
+    return value if math.isfinite(value) else None
+
+
+def ms_text(ms: float) -> str:
+    """An Ms for a report line: two decimals, or "unbounded (unstable)" for an unstable loop's."""
+    return f"{ms:.2f}" if math.isfinite(ms) else "unbounded (unstable)"
 
 
 def closed_loop_poles(plant: LoopPlant, gains: PIDGains) -> tuple[tuple[complex, ...], bool]:

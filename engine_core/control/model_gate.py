@@ -29,7 +29,8 @@ from engine_core.identification.base import IdentifiedModel
 RECORD_LENGTH_S = 20.0
 #: What to try when a model fails the gate.
 FIX_HINT = (
-    "identify this point again with another excitation amplitude (identification run, excitation.amplitude_deg) "
+    "identify this point again with another excitation amplitude, often a smaller one (identification run, "
+    "excitation.amplitude_deg) "
     "or another model order (ss_order), and pass the passing models in model_ids; or leave the point out of "
     "schedule_throttle_deg"
 )
@@ -132,7 +133,8 @@ def require_design_quality(
     if not res.passed:
         raise ModelQualityError(
             field,
-            f"the {point_deg:g} deg scheduling point at {speed_rpm:g} rpm cannot be designed on: its {method.upper()} model "
+            f"the {point_deg:g} deg scheduling point{f' at {speed_rpm:g} rpm' if np.isfinite(speed_rpm) else ''} cannot be "
+            f"designed on: its {method.upper()} model "
             f"({source}) fails the quality gate: {'; '.join(res.failures)}. Fix: {FIX_HINT}",
         )
     return res

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from engine_core.config import PAPER_RAMP_UP, LoadProfile, NoiseConfig, PlantConfig, StepsLoad
-from engine_core.control.cruise import CruiseDesign, simulate_cruise
+from engine_core.control.cruise import CONTROLLER_LABELS, CruiseDesign, simulate_cruise
 
 #: Controllers compared (the paper's three).
 ROBUSTNESS_CONTROLLERS = ("gain_scheduled", "gain_scheduled_dob", "fixed_pid")
@@ -24,8 +24,18 @@ ROBUSTNESS_CONTROLLERS = ("gain_scheduled", "gain_scheduled_dob", "fixed_pid")
 ROBUSTNESS_DURATION_S = 16.0
 #: The load step scenario: 20 -> 50 Nm at 2 s.
 LOAD_STEP = StepsLoad(type="steps", initial_nm=20.0, steps=[(2.0, 50.0)])
-#: The second speed set-point [rpm] (the design's 2000 rpm models, run 500 rpm higher).
-SECOND_SPEED_RPM = 2500.0
+#: The second speed set-point's distance from the design speed [rpm]: the design's models, run 500 rpm
+#: higher (lower when that would pass :data:`SECOND_SPEED_MAX_RPM`).
+SECOND_SPEED_OFFSET_RPM = 500.0
+#: Highest second set-point [rpm]: the cruise speed range's top (3500 rpm) less the 500 rpm the ramps
+#: need below the dyno's braking limit (about 4140 rpm).
+SECOND_SPEED_MAX_RPM = 3500.0
+
+
+def second_speed_rpm(design_speed_rpm: float) -> float:
+    """The robustness study's second speed set-point for a design at ``design_speed_rpm``."""
+    up = design_speed_rpm + SECOND_SPEED_OFFSET_RPM
+    return up if up <= SECOND_SPEED_MAX_RPM else design_speed_rpm - SECOND_SPEED_OFFSET_RPM
 
 
 @dataclass(frozen=True)
@@ -56,8 +66,9 @@ def _scaled(plant: PlantConfig, *, inertia: float = 1.0, friction: float = 1.0, 
     return plant.model_copy(update={"shaft": shaft, "engine": engine})
 
 
-def scenarios(plant: PlantConfig) -> tuple[Scenario, ...]:
-    """The study's scenarios around ``plant`` (the design's)."""
+def scenarios(plant: PlantConfig, speed_rpm: float) -> tuple[Scenario, ...]:
+    """The study's scenarios around ``plant`` and ``speed_rpm`` (the design's)."""
+    second = second_speed_rpm(speed_rpm)
     return (
         Scenario("nominal", "the design's plant, paper ramp 10 -> 70 Nm"),
         Scenario("inertia_-20", "shaft inertia -20 %", plant=_scaled(plant, inertia=0.8)),
@@ -70,7 +81,9 @@ def scenarios(plant: PlantConfig) -> tuple[Scenario, ...]:
         Scenario("noise_2", "2 rpm encoder noise", noise=NoiseConfig(speed_noise_rpm=2.0)),
         Scenario("load_step", "load step 20 -> 50 Nm at 2 s", load=LOAD_STEP),
         Scenario(
-            "speed_2500", f"speed set-point {SECOND_SPEED_RPM:g} rpm (models of the design speed)", speed_rpm=SECOND_SPEED_RPM
+            "speed_second",
+            f"speed set-point {second:g} rpm (models of the design's {speed_rpm:g} rpm)",
+            speed_rpm=second,
         ),
     )
 
@@ -81,8 +94,35 @@ def _run(design: CruiseDesign, sc: Scenario, kind: str, seed: int) -> dict[str, 
     )
     return {
         k: m[k]
-        for k in ("max_deviation_rpm", "rmse_rpm", "recovery_time_s", "recovered", "max_throttle_rate_deg_per_s", "status")
+        for k in (
+            "max_deviation_rpm",
+            "rmse_rpm",
+            "recovery_time_s",
+            "recovered",
+            "max_throttle_rate_deg_per_s",
+            "rate_limited_fraction",
+            "status",
+        )
     }
+
+
+#: Share of a run's control steps at the throttle's rate limit above which the study explains the row.
+RATE_LIMITED_NOTE_FRACTION = 0.05
+
+
+def _notes(table: dict[str, Any], design: CruiseDesign) -> list[str]:
+    """One sentence per (scenario, controller) whose throttle rode its rate limit, the cause of its deviation."""
+    notes = []
+    for sc in table.values():
+        for kind, r in sc["controllers"].items():
+            if r["rate_limited_fraction"] >= RATE_LIMITED_NOTE_FRACTION:
+                notes.append(
+                    f"{sc['description']}, {CONTROLLER_LABELS.get(kind, kind)}: the throttle command moved at its "
+                    f"{design.config.throttle_rate_deg_per_s:g} deg/s rate limit for {100 * r['rate_limited_fraction']:.0f} % "
+                    "of the run; the controller passes the encoder noise to the throttle and the limiter turns it into a "
+                    "slow speed wander, which is this row's deviation (not an unstable loop)."
+                )
+    return notes
 
 
 def robustness_study(
@@ -94,7 +134,7 @@ def robustness_study(
     progress: Callable[[float, str], None] | None = None,
 ) -> dict[str, Any]:
     """Run every scenario for every controller; ``workers > 1`` uses a pool of that many threads."""
-    scs = scenarios(design.config.plant)
+    scs = scenarios(design.config.plant, design.config.speed_rpm)
     jobs = [(sc, kind) for sc in scs for kind in controllers]
     results: list[dict[str, Any]] = []
     if workers > 1:
@@ -112,9 +152,12 @@ def robustness_study(
     table: dict[str, Any] = {sc.name: {"description": sc.description, "controllers": {}} for sc in scs}
     for (sc, kind), r in zip(jobs, results, strict=True):
         table[sc.name]["controllers"][kind] = r
+    at_points, between = design.controller_ms(), design.controller_ms(between_points=True) if len(design.points) > 1 else {}
     return {
         "duration_s": ROBUSTNESS_DURATION_S,
         "controllers": list(controllers),
         "scenarios": table,
-        "controller_ms": {k: design.controller_ms()[k] for k in controllers},
-    }  # at the scheduling points
+        "controller_ms": {k: at_points[k] for k in controllers},  # at the scheduling points
+        "controller_ms_between_points": {k: between.get(k) for k in controllers} if between else None,
+        "notes": _notes(table, design),
+    }

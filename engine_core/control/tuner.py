@@ -23,6 +23,7 @@ import numpy as np
 
 from engine_core.config import PointGains, ShaftParamsConfig
 from engine_core.control.loop import RAD_S_TO_RPM, LoopReport, SpeedLoopPlant, analyse_pid, pid_response
+from engine_core.control.model_gate import require_design_quality
 from engine_core.control.pid import PIDGains
 from engine_core.control.tuning import fine_grid, tune_pid
 from engine_core.identification.base import IdentifiedModel, model_from_dict
@@ -123,15 +124,33 @@ def tune_stored_model(
     speed_filter_hz: float = 40.0,
     derivative: bool = True,
     load_step_nm: float = 10.0,
+    speed_rpm: float | None = None,
+    source: str = "a stored model",
 ) -> TunerResult:
-    """:func:`tune_point` on a stored SS model document (``IdentifiedModel.to_dict()``), from config types."""
+    """:func:`tune_point` on a stored SS model document (``IdentifiedModel.to_dict()``), from config types.
+
+    The model must pass the design quality gate (:mod:`engine_core.control.model_gate`) for
+    ``ms_target``, as a cruise run's models must: :class:`ModelQualityError` (field ``model_id``)
+    otherwise.  A tuning on a model the gate refuses would show a stable loop with the target Ms
+    for a plant the model does not describe.
+    """
+    model = model_from_dict(model_doc)
+    require_design_quality(
+        model,
+        method="ss",
+        point_deg=float(model_doc["u_offset"]),
+        speed_rpm=float("nan") if speed_rpm is None else speed_rpm,
+        ms_max=ms_target,
+        field="model_id",
+        source=source,
+    )
     pid = (
         None
         if gains is None
         else PIDGains(gains.kp_deg_per_rpm, gains.ki_deg_per_rpm_s, gains.kd_deg_s_per_rpm, gains.derivative_filter_s)
     )
     return tune_point(
-        model_from_dict(model_doc),
+        model,
         ms_target=ms_target if pid is None else None,
         gains=pid,
         shaft=ShaftParams(**(shaft or ShaftParamsConfig()).model_dump()),

@@ -33,6 +33,10 @@ KD_SPAN_S = (1e-3, 0.3)
 #: Candidates re-checked on the fine grid, best first; the first stable one that meets the
 #: bound wins (the coarse grid's ranking is right to within a few candidates).
 N_CANDIDATES = 60
+#: Slack of the final Ms check on the fine grid (0.1 %): the integral gain is already 0.1 % below the
+#: largest one meeting the bound on that grid, so a loop over it by more than this is a real violation,
+#: not the grid's sampling of the peak.
+MS_CHECK_TOLERANCE = 1.001
 
 
 #: Points of the fine grid the winner's Ms is checked and reported on.
@@ -101,6 +105,6 @@ def tune_pid(
         gains = PIDGains(float(kp[j]), ki, float(kd[j]), float(tf_s[j]))
         if closed_loop_poles(plant, gains)[1]:
             report = analyse_pid(plant, gains, fine)
-            if report.ms <= ms_max * 1.001:
+            if report.ms <= ms_max * MS_CHECK_TOLERANCE:
                 return TuningResult(gains, report)
     raise ConfigError("ms_max", f"no stabilising PID meets Ms <= {ms_max:g} for this model")

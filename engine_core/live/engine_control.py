@@ -79,8 +79,19 @@ class EngineControl:
     def describe(self) -> str:
         """The controllers as the event log names them."""
         pi = self.torque_pi
+        gains = ""
+        if self.config.speed_controller == "tuned":
+            gains = (
+                " ("
+                + "; ".join(
+                    f"{p.throttle_deg:g} deg: kp {p.gains.kp_deg_per_rpm:.4g}, ki {p.gains.ki_deg_per_rpm_s:.4g}, "
+                    f"kd {p.gains.kd_deg_s_per_rpm:.4g}"
+                    for p in self.design.points
+                )
+                + ")"
+            )
         return (
-            f"speed control {self.config.speed_controller} at {self.config.speed_rpm:g} rpm design speed; torque PI "
+            f"speed control {self.config.speed_controller}{gains} at {self.config.speed_rpm:g} rpm design speed; torque PI "
             f"kp {pi.kp_deg_per_nm:.4g} deg/Nm, ki {pi.ki_deg_per_nm_s:.4g} deg/(Nm s) (Ms {pi.ms:.2f}, "
             f"tuned on the {self.torque_point_deg:g} deg SS model at {1.0 / self.torque_dt_s:g} Hz)"
         )

@@ -6,6 +6,7 @@ cruise run's ``gains``.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
@@ -39,7 +40,7 @@ class TunerRequest(BaseModel):
 
 
 class TunerLoop(BaseModel):
-    ms: float
+    ms: float | None = Field(description="sensitivity peak; null when the closed loop is unstable (Ms unbounded)")
     gain_margin: float
     phase_margin_deg: float
     crossover_rad_s: float
@@ -83,6 +84,8 @@ def tune(body: TunerRequest, service: Service) -> TunerResponse:
         speed_filter_hz=body.speed_filter_hz,
         derivative=body.derivative,
         load_step_nm=body.load_step_nm,
+        speed_rpm=stored.speed_rpm,
+        source=f"stored model {body.model_id}",
     )
     rep = res.report
     return TunerResponse(
@@ -92,7 +95,7 @@ def tune(body: TunerRequest, service: Service) -> TunerResponse:
         ms_target=res.ms_target,
         gains=dict(res.gains.__dict__),
         loop=TunerLoop(
-            ms=rep.ms,
+            ms=rep.ms if math.isfinite(rep.ms) else None,
             gain_margin=rep.gain_margin,
             phase_margin_deg=rep.phase_margin_deg,
             crossover_rad_s=rep.crossover_rad_s,

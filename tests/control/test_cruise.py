@@ -123,8 +123,12 @@ def test_combined_loop_is_checked_at_and_between_points_and_flags_reach_the_summ
         checks = s["checks"][kind]
         assert {c["throttle_deg"] for c in checks if c["on_grid"]} == {3.0, 5.0, 10.0}
         assert len([c for c in checks if not c["on_grid"]]) == 2 * 3 * 2  # 3 fractions x 2 segments x 2 neighbour models
-        assert s["controller_ms"][kind] == max(c["ms"] for c in checks if c["on_grid"])
-        assert s["controller_ms_between_points"][kind] == max(c["ms"] for c in checks if not c["on_grid"])
+        for on_grid, worst in ((True, s["controller_ms"][kind]), (False, s["controller_ms_between_points"][kind])):
+            part = [c for c in checks if c["on_grid"] == on_grid]
+            # an unstable loop has no Ms (null in JSON): then the worst is unbounded, and null too
+            assert all((c["ms"] is None) == (not c["stable"]) for c in part)
+            finite = [c["ms"] for c in part if c["ms"] is not None]
+            assert worst == (None if len(finite) < len(part) else max(finite))
     n_flagged = sum(c["flagged"] for v in s["checks"].values() for c in v)
     assert len(s["flagged"]) == n_flagged
     for p, c in zip(s["points"], [c for c in s["checks"]["gain_scheduled_dob"] if c["on_grid"]], strict=True):
@@ -186,7 +190,8 @@ def test_design_warnings_name_every_controller_above_its_bound(design: CruiseDes
             assert c.ms > bound or not c.stable
         worst = max(flagged[k], key=lambda c: (not c.stable, c.ms))
         assert line.startswith(f"{CONTROLLER_LABELS[k]}: {len(flagged[k])} of {len(design.checks[k])} checked loops")
-        assert f"Ms <= {bound:.2f}" in line and f"worst Ms {worst.ms:.2f}" in line
+        shown = f"{worst.ms:.2f}" if worst.stable else "unbounded (unstable)"
+        assert f"Ms <= {bound:.2f}" in line and f"worst Ms {shown}" in line
         n_unstable = sum(not c.stable for c in flagged[k])
         assert (f"({n_unstable} unstable)" in line) == (n_unstable > 0)
     # a controller that was not run, or one without loop checks (the fixed PID), gives no warning
@@ -208,3 +213,17 @@ def test_a_cruise_run_above_its_bound_succeeds_with_warnings_in_its_summary_and_
     assert out.reason == f"succeeded with warnings (1): {summary.warnings[0]}"
     assert has_warnings(out.status, out.reason)
     assert not has_warnings("failed", out.reason) and not has_warnings("succeeded", "reached the session limit of 60 s")
+
+
+def test_robustness_rows_at_the_throttle_rate_limit_are_explained(design: CruiseDesign) -> None:
+    """Found in review: with 2 rpm of encoder noise GS + DOB deviated 102 rpm (5 rpm nominal) and nothing said why.
+    The oracle is each row's own rate-limited share: a note exactly for the rows at the limit 5 % of the time or more."""
+    from engine_core.control.robustness import RATE_LIMITED_NOTE_FRACTION
+
+    study = robustness_study(design, workers=2, controllers=("gain_scheduled_dob",))
+    rows = {name: sc["controllers"]["gain_scheduled_dob"] for name, sc in study["scenarios"].items()}
+    limited = [name for name, r in rows.items() if r["rate_limited_fraction"] >= RATE_LIMITED_NOTE_FRACTION]
+    assert "noise_2" in limited and "nominal" not in limited
+    assert len(study["notes"]) == len(limited)
+    assert any(n.startswith("2 rpm encoder noise, GS PID + DOB:") and "rate limit" in n for n in study["notes"])
+    assert study["controller_ms_between_points"]["gain_scheduled_dob"] is None  # unstable between the points

@@ -66,3 +66,19 @@ def test_nearly_identical_runs_get_nearly_identical_recovery_times(peak: float, 
     e[(time_s >= 12.0) & (time_s < 12.0 + width_s)] = peak
     rec = recovery(time_s, e, 5.0, load_settled_s=12.0)
     assert rec.recovered and 0.0 <= rec.recovery_time_s <= width_s + MIN_DWELL_S + 1e-3
+
+
+def test_a_train_of_noise_spikes_is_no_excursion() -> None:
+    """Found in review: 1 ms spikes every 30 ms for 2 s (3 % of the samples outside, every gap shorter than the
+    dwell) were merged into one 2 s excursion and moved the recovery from 1.39 s to 9.98 s."""
+    e = _decay(2.0, 20.0, 0.5)
+    spiky = e.copy()
+    spiky[np.arange(10_000, 12_000, 30)] = 6.0  # 10 s to 12 s
+    base = recovery(time_s, e, 5.0, 2.0).recovery_time_s
+    assert abs(base - 0.5 * np.log(4.0)) <= 2e-3
+    assert recovery(time_s, spiky, 5.0, 2.0).recovery_time_s == base
+    # the same stretch really outside for a third of its time (10 ms in every 30) is an excursion ending at 12 s
+    held = e.copy()
+    for k in range(10_000, 12_000, 30):
+        held[k : k + 10] = 6.0
+    assert abs(recovery(time_s, held, 5.0, 2.0).recovery_time_s - 10.0) <= 0.03

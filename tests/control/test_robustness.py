@@ -12,7 +12,7 @@ from engine_core.plant.bench import friction_base_pa
 
 def test_every_varied_parameter_is_a_config_field() -> None:
     base = PlantConfig()
-    by_name = {s.name: s for s in scenarios(base)}
+    by_name = {s.name: s for s in scenarios(base, 2000.0)}
     assert len(by_name) == 11
     rel = {
         "inertia_-20": ("shaft.inertia_kgm2", 0.8),
@@ -31,7 +31,10 @@ def test_every_varied_parameter_is_a_config_field() -> None:
     f = by_name["friction_+20"].plant
     assert f is not None and f.shaft.friction_nms_per_rad == pytest.approx(1.2 * base.shaft.friction_nms_per_rad)
     assert by_name["noise_2"].noise is not None and by_name["noise_2"].noise.speed_noise_rpm == 2.0
-    assert by_name["speed_2500"].speed_rpm == 2500.0
+    assert by_name["speed_second"].speed_rpm == 2500.0
+    # found in review: it was 2500 rpm whatever the design's speed, so a 2500 rpm study ran its nominal case twice
+    assert {s.name: s for s in scenarios(base, 2500.0)}["speed_second"].speed_rpm == 3000.0
+    assert {s.name: s for s in scenarios(base, 3200.0)}["speed_second"].speed_rpm == 2700.0
 
 
 def test_engine_friction_factor_reaches_the_plant() -> None:

@@ -63,3 +63,31 @@ def test_saved_gains_must_name_a_scheduling_point() -> None:
     with pytest.raises(ConfigError) as exc:
         parse_run_config({"kind": "cruise", "gains": [{"throttle_deg": 7, "kp_deg_per_rpm": 0.005, "ki_deg_per_rpm_s": 0.03}]})
     assert exc.value.field == "gains.0.throttle_deg" and "not a scheduling point" in exc.value.message
+
+
+def test_an_unstable_loop_has_no_finite_ms(model: StateSpaceModel) -> None:
+    """Found in review: hand-set gains that destabilise the loop were shown with Ms 1.55 (the peak of |S| on the
+    grid), and a cruise run on them oscillated at 630 rpm peak to peak.  An unstable loop's Ms is unbounded:
+    infinite in Python, null in JSON."""
+    res = tune_point(model, gains=PIDGains(0.02, 0.2, 0.0, 0.01))
+    assert not res.report.stable and res.report.ms == float("inf")
+    assert res.report.to_dict()["ms"] is None
+    # the oracle: a closed-loop pole outside the unit circle
+    assert max(abs(p) for p in res.report.closed_loop_poles) > 1.0
+
+
+def test_the_tuner_refuses_a_model_that_fails_the_quality_gate(model: StateSpaceModel) -> None:
+    """Found in review: the tuner tuned a model with a held-out fit of -35 % and a pole at z = 1 (a cruise run
+    on it is refused), and showed a stable loop at the target Ms."""
+    from dataclasses import replace
+
+    from engine_core.control.tuner import tune_stored_model
+    from engine_core.errors import ModelQualityError
+
+    poor = replace(model, report=FitReport(fit_percent=97.0, fit_percent_validation=-35.0))
+    with pytest.raises(ModelQualityError) as exc:
+        tune_stored_model(poor.to_dict(), ms_target=1.5, speed_rpm=1500.0, source="stored model m1")
+    assert exc.value.field == "model_id"
+    assert "held-out fit -35.0 % is below the 60 % floor" in str(exc.value) and "stored model m1" in str(exc.value)
+    assert "at 1500 rpm" in str(exc.value)
+    assert tune_stored_model(model.to_dict(), ms_target=1.5).report.stable  # a good model still tunes

@@ -80,6 +80,17 @@ const panel = (title, ...children) => el("section", { class: "panel study-panel"
 const chart = (id, cls = "") => el("div", { class: `chart ${cls}`, id });
 const caption = (text) => el("p", { class: "muted small caption", text });
 const flag = (text, cls) => el("span", { class: `flag ${cls}`, text });
+/** An Ms cell: the number, or "unstable" when a checked loop is (its Ms is then null: unbounded). */
+const msCell = (ms, unstable, cls, bound = Infinity) =>
+  ms === null && unstable > 0
+    ? el(
+        "span",
+        { class: cls, title: `${unstable} checked loop(s) unstable: Ms unbounded` },
+        flag(`unstable (${unstable})`, "bad"),
+      )
+    : { num: ms, d: 2, cls: `${cls} ${ms > bound ? "bad-num" : ""}` };
+/** A worst Ms in a sentence: two decimals, "unstable" for null. */
+const msText = (ms) => (ms === null ? "unstable" : fmt(ms, 2));
 
 /** A table whose cells are Nodes/strings, or {num, d, cls, title} for right-aligned numbers. */
 function tbl(headers, rows, { id, cls = "" } = {}) {
@@ -938,7 +949,7 @@ export async function loopBodePlot(box, design, dobModel = "") {
 export function designTable(design, { id = "design-table" } = {}) {
   const g = (x) => x.gains || {};
   const loopCells = (l) => [
-    { num: l.ms, d: 3 },
+    l.ms === null ? flag("unstable", "bad") : { num: l.ms, d: 3 },
     { num: l.gain_margin, d: 2, title: l.gain_margin ? `${fmt(20 * Math.log10(l.gain_margin), 1)} dB` : undefined },
     { num: l.phase_margin_deg, d: 1 },
     { num: l.crossover_rad_s, d: 2 },
@@ -1111,8 +1122,8 @@ function metricsRows(metrics, paperRamp) {
           ` ${CONTROLLER_NAMES[c] || c}`,
           m.status && m.status !== "succeeded" ? flag(m.status, "bad") : null,
         ),
-        { num: m.ms, d: 2, cls: "ms" },
-        { num: m.ms_between_points, d: 2, cls: `ms-grid ${m.ms_between_points > 2.5 ? "bad-num" : ""}` },
+        msCell(m.ms, m.unstable_loops, "ms"),
+        msCell(m.ms_between_points, m.unstable_loops_between_points, "ms-grid", 2.5),
         { num: m.max_deviation_rpm, d: 2, cls: "max-dev" },
         { num: m.rmse_rpm, d: 2, cls: "rmse" },
         m.recovered ? { num: m.recovery_time_s, d: 2 } : flag("not recovered", "bad"),
@@ -1166,13 +1177,18 @@ function robustnessPanel(rob, id) {
     ...kinds.flatMap((k) => [`${CONTROLLER_SHORT[k] || k} max dev. [rpm]`, `${CONTROLLER_SHORT[k] || k} RMSE [rpm]`]),
   ];
   const ms = rob.controller_ms || {};
+  const between = rob.controller_ms_between_points;
+  const worst = (k) =>
+    `${CONTROLLER_SHORT[k] || k} ${msText(ms[k] ?? null)}` + (between ? ` (between points ${msText(between[k] ?? null)})` : "");
   return panel(
     "Robustness: the nominal design on perturbed plants",
     tbl(headers, rows, { id, cls: "robustness" }),
     caption(
       `Each controller is designed once on the nominal plant and run ${fmt(rob.duration_s, 0)} s on the perturbed one (paper ramp 10 → 70 Nm unless stated; friction = shaft and engine friction together). ` +
-        `Worst checked Ms: ${kinds.map((k) => `${CONTROLLER_SHORT[k] || k} ${fmt(ms[k], 2)}`).join(", ")}.`,
+        `RMSE is over these ${fmt(rob.duration_s, 0)} s runs, so it differs from the 30 s runs above on the same plant (RMSE depends on run length). ` +
+        `Worst checked Ms at the scheduling points: ${kinds.map(worst).join(", ")}.`,
     ),
+    ...(rob.notes || []).map((n) => el("p", { class: "small caption robustness-note", text: `Note: ${n}` })),
   );
 }
 
@@ -1407,7 +1423,7 @@ async function tunerPanel(root, run, design) {
         ["Kp", Number(r.gains.kp_deg_per_rpm).toPrecision(3), "deg/rpm"],
         ["Ki", Number(r.gains.ki_deg_per_rpm_s).toPrecision(3), "deg/(rpm·s)"],
         ["Kd", Number(r.gains.kd_deg_s_per_rpm).toPrecision(3), "deg·s/rpm"],
-        ["Ms", fmt(l.ms, 3), l.stable ? "stable" : "UNSTABLE"],
+        ["Ms", l.ms === null ? "unbounded" : fmt(l.ms, 3), l.stable ? "stable" : "UNSTABLE"],
         ["Gain margin", fmt(l.gain_margin, 2), `${fmt(20 * Math.log10(l.gain_margin), 1)} dB`],
         ["Phase margin", fmt(l.phase_margin_deg, 1), "deg"],
         ["Crossover", fmt(l.crossover_rad_s, 2), "rad/s"],
@@ -1464,7 +1480,7 @@ async function tunerPanel(root, run, design) {
       SAVED_GAINS_KEY,
       JSON.stringify({ speed_rpm: run.summary?.speed_rpm, points: { ...keep, [sel.value]: last.gains } }),
     );
-    status.textContent = `Saved the ${sel.value} deg gains (Ms ${fmt(last.loop.ms, 2)}): the next cruise run from this page uses them.`;
+    status.textContent = `Saved the ${sel.value} deg gains (Ms ${msText(last.loop.ms)}): the next cruise run from this page uses them.`;
   });
   await update();
 }
@@ -1533,8 +1549,8 @@ async function renderPaper(root, run) {
             el("span", { class: "swatch", style: `background:${CONTROLLER_COLORS[c]}` }),
             ` ${CONTROLLER_NAMES[c] || c}`,
           ),
-          { num: e.ms, d: 2, cls: "ms" },
-          { num: e.ms_between_points, d: 2, cls: `ms-grid ${e.ms_between_points > 2.5 ? "bad-num" : ""}` },
+          msCell(e.ms, e.unstable_loops, "ms"),
+          msCell(e.ms_between_points, e.unstable_loops_between_points, "ms-grid", 2.5),
           { num: e.max_deviation_rpm, d: 2, cls: "ours" },
           { num: ref?.max_deviation_rpm ?? null, d: 0, cls: "paper" },
           ratioCell(e.max_deviation_rpm, ref?.max_deviation_rpm),
