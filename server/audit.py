@@ -68,6 +68,8 @@ class PendingAudit:
     target: str
     detail: dict[str, Any] = field(default_factory=dict)
     written: bool = False
+    #: the request changed nothing worth a record (a lease renewed by its holder's heartbeat)
+    unchanged: bool = False
 
     def row(self) -> AuditRow:
         return AuditRow(
@@ -92,6 +94,20 @@ def begin(entry: PendingAudit) -> None:
 def pending() -> PendingAudit | None:
     """The request's pending entry, if it declared an action; services may add to its ``detail``."""
     return _pending.get()
+
+
+def note(**detail: Any) -> None:
+    """Add what the request changed to its pending entry's ``detail`` (a command's values, a limit's levels)."""
+    entry = _pending.get()
+    if entry is not None and not entry.written:
+        entry.detail.update(detail)
+
+
+def unchanged() -> None:
+    """Mark the request's entry as not to be written: it changed nothing (the lease holder renewing it)."""
+    entry = _pending.get()
+    if entry is not None:
+        entry.unchanged = True
 
 
 def created(new_id: str) -> None:
@@ -138,8 +154,8 @@ def install(db: Database) -> None:
 
 
 def finish(db: Database, entry: PendingAudit) -> None:
-    """After a successful request: write the entry on its own if no database write carried it."""
-    if not entry.written:
+    """After a successful request: write the entry on its own if no database write carried it (and it changed something)."""
+    if not entry.written and not entry.unchanged:
         entry.written = True
         db.write(lambda s: s.add(entry.row()))
 

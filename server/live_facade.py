@@ -114,6 +114,8 @@ class LiveFacade:
         entry = audit.pending()
         if entry is not None and previous not in (None, lease.holder):
             entry.detail = {"takeover_from": previous}
+        elif previous == lease.holder and token is not None:
+            audit.unchanged()  # the holder's console renewing its lease every few seconds: not a change of hands
         return lease
 
     def _lease_here(self, run_id: str, token: str | None, *, takeover: bool) -> tuple[S.LeasePublic, str | None]:
@@ -136,6 +138,7 @@ class LiveFacade:
         self.ctx.live.release(run_id, token)
 
     def command(self, run_id: str, token: str | None, cmd: S.LiveCommandIn) -> S.DemandPublic:
+        audit.note(**cmd.model_dump(mode="json", exclude_unset=True))
         if (owner := self._live_elsewhere(self.ctx.row(run_id))) is not None:
             args = {"token": token, "body": cmd.model_dump(mode="json", exclude_none=True)}
             return S.DemandPublic.model_validate(self._forward(owner, run_id, "command", args))
@@ -183,6 +186,8 @@ class LiveFacade:
 
     def live_action(self, run_id: str, token: str | None, action: str, body: Any = None) -> LS.LiveStatePublic:
         """Reset, acknowledge, pause, resume, a limit edit or a ramp edit; returns the new state."""
+        if body is not None:
+            audit.note(**body.model_dump(mode="json", exclude_unset=True))
         if (owner := self._live_elsewhere(self.ctx.row(run_id))) is not None:
             args = {"token": token, "body": None if body is None else body.model_dump(mode="json")}
             return LS.LiveStatePublic.model_validate(self._forward(owner, run_id, action, args))

@@ -94,6 +94,7 @@ class RunCreation:
         if is_live and ctx.replicas is not None:
             values["replica_id"] = ctx.replicas.id  # a live session runs where it was started
         audit.created(run_id)
+        audit.note(kind=config.kind, label=config.label, seed=config.seed)  # the document itself is the run's config
         quota_user = current_principal().username if ctx.settings.auth_enabled else None
 
         def _insert(s: Any) -> None:

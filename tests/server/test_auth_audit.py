@@ -461,6 +461,27 @@ def test_lease_is_held_by_a_person_and_a_takeover_is_shown_to_the_holder(world: 
     assert world.call("operator2", "POST", f"/api/runs/{rid}/estop").status_code == 202
 
 
+def test_entries_say_what_was_commanded_and_a_lease_heartbeat_is_not_a_change(world: World) -> None:
+    """Found in review: every live.command and run.create entry had an empty detail, and the console's lease
+    renewals (every 5 s) were 12 of 21 entries."""
+    rid = world.live_run("operator1")
+    created = world.last_entry("run.create")
+    assert created["target"] == rid and created["detail"]["kind"] == "live", created
+    hdr = world.lease(rid, "operator1")
+    before = world.audit_total()
+    for _ in range(3):  # the holder renewing with its token changes nothing
+        assert world.call("operator1", "POST", f"/api/runs/{rid}/lease", headers=hdr).status_code == 200
+    assert world.audit_total() == before
+    r = world.call("operator1", "POST", f"/api/runs/{rid}/commands", json={"throttle_deg": 8.5}, headers=hdr)
+    assert r.status_code == 200, r.text
+    entry = world.last_entry("live.command")
+    assert entry["target"] == rid and entry["detail"] == {"throttle_deg": 8.5}, entry
+    r = world.call("operator1", "PUT", f"/api/runs/{rid}/ramps", json={"speed_rpm_per_s": 250.0}, headers=hdr)
+    assert r.status_code == 200, r.text
+    assert world.last_entry("live.ramps")["detail"]["speed_rpm_per_s"] == 250.0
+    assert world.call("operator1", "POST", f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
+
+
 def test_soft_delete_restore_and_purge(world: World) -> None:
     rid = world.finished_run()
     assert world.call("engineer1", "DELETE", f"/api/runs/{rid}").status_code == 204
