@@ -49,9 +49,16 @@ def _tick(progress: Progress, f: float, msg: str, should_cancel: CancelCheck = N
 
 
 def identify_models(
-    cfg: ValidationConfig | PaperConfig, methods: list[str], throttle_deg: float, should_cancel: CancelCheck = None
+    cfg: ValidationConfig | PaperConfig,
+    methods: list[str],
+    throttle_deg: float,
+    should_cancel: CancelCheck = None,
+    progress: Callable[[float, str], None] | None = None,
 ) -> tuple[dict[str, IdentifiedModel], dict[str, Any], list[dict[str, Any]]]:
-    """Identify ``methods`` at the operating point (the config's speed) with the default experiment."""
+    """Identify ``methods`` at the operating point (the config's speed) with the default experiment.
+
+    ``progress`` gets the identification's own fraction (0-1) and stage.
+    """
     idc = IdentificationConfig(
         kind="identification",
         speed_rpm=cfg.speed_rpm,
@@ -61,7 +68,8 @@ def identify_models(
         noise=cfg.noise,
         seed=cfg.seed,
     )
-    res = run_identification(idc, should_cancel=should_cancel)
+    staged = None if progress is None else (lambda f, stage: progress(f, f"identification: {stage}"))
+    res = run_identification(idc, on_progress=staged, should_cancel=should_cancel)
     if res["cancelled"]:
         raise StudyCancelled("identification")
     return {m["method"]: model_from_dict(m["model"]) for m in res["models"]}, res["summary"], res["models"]
@@ -94,11 +102,22 @@ def validation_study(cfg: ValidationConfig, progress: Progress = None, should_ca
         # The torque PI is tuned on the SS model: identify it even when it is not validated.
         tune_on_ss = cfg.kp_deg_per_nm is None and "ss" not in cfg.methods
         models, ident, model_docs = identify_models(
-            cfg, [*cfg.methods, *(["ss"] if tune_on_ss else [])], cfg.throttle_deg, should_cancel
+            cfg,
+            [*cfg.methods, *(["ss"] if tune_on_ss else [])],
+            cfg.throttle_deg,
+            should_cancel,
+            _design_progress(progress, should_cancel, 0.05, 0.5),
         )
         throttle = cfg.throttle_deg
     _tick(progress, 0.5, "running the torque loops", should_cancel)
-    val = validate_models(cfg, models, throttle, should_cancel=should_cancel, validated=list(cfg.methods))
+    val = validate_models(
+        cfg,
+        models,
+        throttle,
+        should_cancel=should_cancel,
+        validated=list(cfg.methods),
+        progress=_design_progress(progress, should_cancel, 0.5, 1.0),
+    )
     if val is None:
         raise StudyCancelled("closed-loop validation")
     summary = {
@@ -257,7 +276,9 @@ def paper_study(cfg: PaperConfig, progress: Progress = None, should_cancel: Canc
     t0, c0 = time.perf_counter(), time.process_time()
     a0 = PAPER_IDENTIFICATION_THROTTLE_DEG
     _tick(progress, 0.02, f"identification at {a0:g} deg / {cfg.speed_rpm:g} rpm", should_cancel)
-    models, ident, model_docs = identify_models(cfg, ["ss", "narx", "hw", "tf"], a0, should_cancel)
+    models, ident, model_docs = identify_models(
+        cfg, ["ss", "narx", "hw", "tf"], a0, should_cancel, _design_progress(progress, should_cancel, 0.02, 0.2)
+    )
     t1, c1 = time.perf_counter(), time.process_time()
     _tick(progress, 0.2, "closed-loop validation", should_cancel)
     loop_models = {m: models[m] for m in ("ss", "narx", "hw")}
@@ -268,6 +289,7 @@ def paper_study(cfg: PaperConfig, progress: Progress = None, should_cancel: Canc
         loop_models,
         a0,
         should_cancel=should_cancel,
+        progress=_design_progress(progress, should_cancel, 0.2, 0.3),
     )
     if val is None:
         raise StudyCancelled("closed-loop validation")

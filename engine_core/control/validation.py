@@ -202,12 +202,14 @@ def validate_models(
     *,
     should_cancel: Callable[[], bool] | None = None,
     validated: list[str] | None = None,
+    progress: Callable[[float, str], None] | None = None,
 ) -> dict[str, Any] | None:
     """RMSE of each model's closed loop against the engine's, per sequence, plus overlay signals.
 
     ``validated`` names the models to run in the loop (default: all; the others, e.g. an SS
     model identified only to tune the PI on, are not validated).  Returns None when
-    ``should_cancel`` (polled between loops) asks to stop.
+    ``should_cancel`` (polled between loops) asks to stop.  ``progress`` gets the fraction of
+    sequences done and the next one's name.
     """
     pi = torque_pi_for(cfg, models)
     models = {k: m for k, m in models.items() if validated is None or k in validated}
@@ -228,6 +230,8 @@ def validate_models(
     for j, (name, pts) in enumerate(sequences.items()):
         if should_cancel is not None and should_cancel():
             return None
+        if progress is not None:
+            progress(j / len(sequences), f"torque loops: {name} sequence")
         eng = engine_loop(cfg, pi, u0, pts, cfg.seed + j, control_dt)
         per: dict[str, Any] = {}
         ov: dict[str, np.ndarray] = {}
