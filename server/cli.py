@@ -42,7 +42,7 @@ def write_csv(path: Path, channels: dict[str, np.ndarray], units: dict[str, str]
     """Wide CSV: one row per sample, one column per channel, units in the header."""
     names = list(channels)
     with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")  # the rows' line ending (np.savetxt), as the REST export
         w.writerow([f"{n} [{units.get(n, '-')}]" for n in names])
         # 9 significant digits, as the REST export writes them (every stored float32 exactly)
         np.savetxt(fh, np.column_stack([channels[n] for n in names]), delimiter=",", fmt="%.9g")
@@ -79,9 +79,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         from engine_core import paper_table_text
 
         print(paper_table_text(outcome.summary))
+        print(f"status: {outcome.status}" + (f" ({outcome.reason})" if outcome.reason else ""))
     else:
         print(_summary_text(outcome, elapsed))
     return 0 if outcome.status in ("succeeded", "tripped") else 1
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Raise ``OSError`` naming the port when another process listens on ``host:port``."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn binds
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise OSError(exc.errno, f"port {port} on {host} is in use ({exc.strerror}); choose another with --port") from None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -94,7 +108,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.database_url:
         overrides["database_url"] = args.database_url
     from server.app import CannotStart, check_can_start
-    from server.datalock import DataDirLocked
+    from server.datalock import DataDirLock, DataDirLocked
     from server.db import Database
     from server.migrate import SchemaTooNew
     from server.users import Identity
@@ -102,12 +116,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
     try:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        check_can_start(settings, Identity(Database(settings.resolved_database_url)))  # a clear message, before uvicorn
+        # clear messages before uvicorn, which would print a traceback for these a few seconds in
+        if not settings.database_url:  # SQLite: one server per data directory
+            probe = DataDirLock(settings.data_dir)
+            probe.acquire()
+            probe.release()
+        _check_port_free(settings.host, settings.port)
+        check_can_start(settings, Identity(Database(settings.resolved_database_url)))
         run(settings)
     except (CannotStart, DataDirLocked, SchemaTooNew) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # e.g. a data directory that cannot be created or written
+        if exc.strerror and "--port" in exc.strerror:
+            print(f"error: {exc.strerror}", file=sys.stderr)
+            return 2
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"error: {exc.strerror or exc}{where}; choose a writable --data-dir", file=sys.stderr)
         return 2

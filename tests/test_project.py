@@ -60,6 +60,7 @@ def test_cli_run_prints_summary_json_and_writes_csv(tmp_path: Path) -> None:
     header = out_csv.read_text().splitlines()[0]
     assert header.startswith("time_s [s],speed_rpm [rpm]")
     assert len(out_csv.read_text().splitlines()) == 1001
+    assert b"\r" not in out_csv.read_bytes()  # one line ending throughout, as the REST export (the header was CRLF)
 
 
 def test_cli_rejects_bad_config_naming_the_field(tmp_path: Path) -> None:

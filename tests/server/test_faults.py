@@ -121,6 +121,35 @@ def test_a_second_server_on_the_same_data_directory_refuses_to_start(tmp_path: P
         stop_server(first)
 
 
+def test_serve_names_a_held_data_directory_or_port_at_once_without_a_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Found in review: a second ``enginebench serve`` on a held data directory printed uvicorn's traceback, and a
+    port in use was reported only after about 9 s of start-up.  Both are now checked before uvicorn starts."""
+    import socket
+
+    from server.cli import main
+    from server.datalock import DataDirLock
+    from server.testing import free_port
+
+    held = DataDirLock(tmp_path / "a", address="127.0.0.1:1")
+    held.acquire()
+    try:
+        assert main(["serve", "--port", str(free_port()), "--data-dir", str(tmp_path / "a")]) == 2
+    finally:
+        held.release()
+    err = capsys.readouterr().err
+    assert err.startswith("error: the data directory") and "in use by another EngineBench server" in err
+    assert "Traceback" not in err
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["serve", "--port", str(port), "--data-dir", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: port {port} on 127.0.0.1 is in use") and "--port" in err
+
+
 def _children(pid: int) -> list[int]:
     out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
