@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from engine_core._blas import single_blas_thread
 from engine_core.config import (
     DEFAULT_MAX_DURATION_S,
     CruiseConfig,
@@ -167,6 +168,7 @@ def sweep_batch_size(n_members: int, n_workers: int) -> int:
     return max(1, min(50, -(-n_members // max(1, 4 * n_workers))))
 
 
+@single_blas_thread
 def prepare_sweep(base: dict[str, Any]) -> Prepared:
     """The work every member shares, done once (for a cruise base: identify and design)."""
     config = parse_run_config(base, max_duration_s=float("inf"))
@@ -270,8 +272,14 @@ def run_sweep_member(prepared: Prepared, member: SweepMember, *, keep_signals: b
         return SweepMemberResult(member.index, "failed", str(exc), {}, time.perf_counter() - t0)
 
 
+@single_blas_thread
 def run_sweep_members(prepared: Prepared, members: list[SweepMember], keep_signals: bool = False) -> list[SweepMemberResult]:
-    """Run a batch of members in order (the unit of work an executor ships to a worker)."""
+    """Run a batch of members in order (the unit of work an executor ships to a worker).
+
+    With one BLAS thread: each member builds its controllers from small matrices, and two worker
+    processes each waking a two-thread BLAS pool on two cores ran the local pool at the rate of
+    one process (14.7 members/s, 28.5 with one thread; ``bench/bench_sweep.py``).
+    """
     return [run_sweep_member(prepared, m, keep_signals=keep_signals) for m in members]
 
 

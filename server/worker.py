@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from engine_core import AnyRunConfig, ConfigError, FlagEvents, execute, parse_run_config
 from server.decimate import rate_decimate
@@ -144,6 +145,9 @@ def init_worker(queue: Any, cancel_flags: Any, do_warm_up: bool, nice: int = 0) 
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if nice:
         os.nice(nice)
+    # one BLAS thread per worker: the pool has a process per core, and the numerics' matrices are small
+    # (engine_core._blas); a multithreaded BLAS in each process only contends for the same cores
+    threadpool_limits(limits=1, user_api="blas")
     threading.Thread(target=_exit_with_parent, args=(_parent_pid,), name="parent-watchdog", daemon=True).start()
     if do_warm_up:
         warm_up()

@@ -29,9 +29,20 @@ from engine_core.control.tuning import fine_grid, tune_pid
 from engine_core.identification.base import IdentifiedModel, model_from_dict
 from engine_core.plant.params import ShaftParams
 
-#: Simulated horizon of the step responses [s]: several closed-loop time constants at the
-#: crossovers the Ms range gives (1-30 rad/s).
+#: Shortest horizon of the step responses shown [s] (and the horizon of an unstable loop's).
 HORIZON_S = 3.0
+#: Longest horizon simulated [s]: a loop tuned to Ms 1.05 settles within it.
+MAX_HORIZON_S = 30.0
+#: A response has settled once it stays within this share of its largest excursion (2 %, the usual
+#: settling band); the horizon shown is 1.5 times the later of the two settling times.
+SETTLED_FRACTION = 0.02
+
+
+def _settled_s(t: np.ndarray, deviation: np.ndarray) -> float:
+    """The last time ``|deviation|`` exceeds :data:`SETTLED_FRACTION` of its peak (0 if it never does)."""
+    a = np.abs(deviation)
+    outside = np.flatnonzero(a > SETTLED_FRACTION * a.max()) if a.size and a.max() > 0 else np.zeros(0, dtype=int)
+    return float(t[outside[-1]]) if outside.size else 0.0
 
 
 @dataclass(frozen=True)
@@ -92,10 +103,15 @@ def tune_point(
     p = ct.series(g_eng, g_sys)
     ref = ct.series(_pid_d(gains, dt, derivative=False), ct.feedback(p, ct.series(f, c)))
     load = -ct.feedback(g_sys, ct.series(f, c, g_eng))
-    n = round(HORIZON_S / dt)
+    # the horizon follows the response: a slow, robust tuning is shown until it has settled
+    n = round((MAX_HORIZON_S if report.stable else HORIZON_S) / dt)
     t = np.arange(n) * dt
     y_ref = np.asarray(ct.forced_response(ref, T=t, U=np.ones(n)).outputs).ravel()
     y_load = np.asarray(ct.forced_response(load, T=t, U=np.full(n, load_step_nm)).outputs).ravel()
+    if report.stable:
+        horizon_s = min(MAX_HORIZON_S, max(HORIZON_S, 1.5 * max(_settled_s(t, y_ref - 1.0), _settled_s(t, y_load))))
+        n = min(n, round(horizon_s / dt))
+        t, y_ref, y_load = t[:n], y_ref[:n], y_load[:n]
     u_load = -np.asarray(ct.forced_response(ct.series(f, c), T=t, U=y_load).outputs).ravel()
     w = np.geomspace(1e-1, plant.max_frequency_rad_s, 200)
     loop = plant.response(w) * pid_response(gains, w)

@@ -91,3 +91,13 @@ def test_the_tuner_refuses_a_model_that_fails_the_quality_gate(model: StateSpace
     assert "held-out fit -35.0 % is below the 60 % floor" in str(exc.value) and "stored model m1" in str(exc.value)
     assert "at 1500 rpm" in str(exc.value)
     assert tune_stored_model(model.to_dict(), ms_target=1.5).report.stable  # a good model still tunes
+
+
+def test_the_response_window_follows_a_slow_tuning_until_it_settles(model: StateSpaceModel) -> None:
+    """Found in review: a fixed 3 s window cut a robust (Ms 1.1) tuning's load response while it still recovered.
+    Oracle: the shown load response ends inside the 2 % settling band of its own peak, and a fast tuning keeps 3 s."""
+    slow = tune_point(model, ms_target=1.1)
+    peak = max(abs(v) for v in slow.load_speed_rpm)
+    assert slow.time_s[-1] > 3.0
+    assert abs(slow.load_speed_rpm[-1]) <= 0.02 * peak and abs(slow.reference_speed_rpm[-1] - 1.0) <= 0.02
+    assert tune_point(model, ms_target=2.0).time_s[-1] == pytest.approx(3.0, abs=0.02)

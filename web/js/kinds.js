@@ -446,6 +446,18 @@ const PAGES = {
           ["tuned", "Tuned per point (Ms bound)"],
           ["saved", "Saved from the tuner where there are any (design table marks them)"],
         ],
+        check: (src) => {
+          if (src !== "saved") return "";
+          const saved = savedGains();
+          const speed = f().num("speed_rpm");
+          if (!saved)
+            return "no gains are saved in this browser: tune a point in the tuner below and save it, or choose “Tuned per point”";
+          const have = Object.keys(saved.points).map(Number);
+          const hit = parseList(f().val("schedule_throttle_deg")).filter((a) => have.includes(a));
+          if (saved.speed_rpm !== speed || !hit.length)
+            return `the saved gains are for ${saved.speed_rpm} rpm at ${have.join(", ")} deg, none of this run's points at ${speed} rpm; save gains for them in the tuner, or choose “Tuned per point”`;
+          return "";
+        },
       },
       {
         path: "robustness",

@@ -25,12 +25,9 @@ const QUANTITY = {
 export function chartLabels(names, unitOf) {
   const units = [...new Set(names.map((n) => unitOf(n)))];
   const title = names.length ? names.map(niceName).join(", ") : "no channel chosen";
-  const yTitle =
-    names.length === 1
-      ? `${niceName(names[0])} [${units[0]}]`
-      : units.length === 1
-        ? `${QUANTITY[units[0]] || "value"} [${units[0]}]`
-        : `value [${units.join(", ")}]`;
+  // one unit: the quantity ("pressure [kPa]"), short enough for a strip chart's height (the title names the channels);
+  // "manifold pressure [kPa]" did not fit
+  const yTitle = units.length === 1 ? `${QUANTITY[units[0]] || "value"} [${units[0]}]` : `value [${units.join(", ")}]`;
   return { title: title.length > 70 ? `${title.slice(0, 67)}…` : title, yTitle };
 }
 

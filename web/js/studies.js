@@ -80,6 +80,25 @@ const panel = (title, ...children) => el("section", { class: "panel study-panel"
 const chart = (id, cls = "") => el("div", { class: `chart ${cls}`, id });
 const caption = (text) => el("p", { class: "muted small caption", text });
 const flag = (text, cls) => el("span", { class: `flag ${cls}`, text });
+/** A dashed reference line across a plot at ``y`` on axis ``yref``. */
+const hline = (yref, y, text) => ({
+  type: "line",
+  xref: "paper",
+  x0: 0,
+  x1: 1,
+  yref,
+  y0: y,
+  y1: y,
+  line: { color: "#9aa7b6", width: 1, dash: "dash" },
+  layer: "below",
+  name: text,
+});
+/** The phase axis of a loop Bode: the delay's phase runs off at high frequency, so the range stops at −540 deg. */
+const phaseRange = (phase) => {
+  const lo = Math.min(...phase),
+    hi = Math.max(...phase);
+  return Number.isFinite(lo) ? { range: [Math.max(lo, -540) - 15, Math.min(hi, 180) + 15] } : {};
+};
 /** An Ms cell: the number, or "unstable" when a checked loop is (its Ms is then null: unbounded). */
 const msCell = (ms, unstable, cls, bound = Infinity) =>
   ms === null && unstable > 0
@@ -887,18 +906,6 @@ export async function loopBodePlot(box, design, dobModel = "") {
       });
     }
   });
-  const hline = (yref, y, text) => ({
-    type: "line",
-    xref: "paper",
-    x0: 0,
-    x1: 1,
-    yref,
-    y0: y,
-    y1: y,
-    line: { color: "#9aa7b6", width: 1, dash: "dash" },
-    layer: "below",
-    name: text,
-  });
   await plotFigure(box, {
     title: `Open loop L = C·P per scheduling point: PID (solid) and PID + DOB (dotted)${dobModel ? ` — ${dobModel} DOB model` : ""}`,
     xTitle: "",
@@ -969,7 +976,13 @@ export function designTable(design, { id = "design-table" } = {}) {
             text: `${fmt(p.throttle_deg, 1)} deg · stored models`,
           })
         : `${fmt(p.throttle_deg, 1)} deg`,
-      p.hand_edited ? flag("hand-edited gains", "warn hand-edited") : null,
+      p.hand_edited
+        ? el("span", {
+            class: "flag warn hand-edited",
+            text: "hand-edited",
+            title: "gains set by hand (saved from the tuner), not tuned to the Ms bound",
+          })
+        : null,
     );
     const dobFlag =
       p.dob_stable === false
@@ -1446,7 +1459,17 @@ async function tunerPanel(root, run, design) {
         line("speed deviation", r.time_s, r.load_speed_rpm, "#f25f5c", { unit: "rpm" }),
         { ...line("throttle", r.time_s, r.load_throttle_deg, "#f9a03f", { unit: "deg" }), yaxis: "y2" },
       ],
-      layout: { yaxis2: { overlaying: "y", side: "right", title: { text: "throttle change [deg]" } } },
+      layout: {
+        yaxis: { zeroline: true, zerolinecolor: "#9aa7b6" },
+        yaxis2: {
+          overlaying: "y",
+          side: "right",
+          title: { text: "throttle change [deg]" },
+          rangemode: "tozero",
+          tickformat: ".2~f",
+          showgrid: false,
+        },
+      },
     });
     await plotFigure(boxes.bode, {
       title: "Loop L = C·P (Bode)",
@@ -1460,7 +1483,8 @@ async function tunerPanel(root, run, design) {
         xaxis: { type: "log", anchor: "y", showticklabels: false, matches: "x2" },
         yaxis: { domain: [0.54, 1], title: { text: "|L| [dB]" } },
         xaxis2: { type: "log", anchor: "y2", title: { text: "frequency [Hz]" } },
-        yaxis2: { domain: [0, 0.44], anchor: "x2", title: { text: "phase [deg]" } },
+        yaxis2: { domain: [0, 0.44], anchor: "x2", title: { text: "phase [deg]" }, dtick: 90, ...phaseRange(r.loop_phase_deg) },
+        shapes: [hline("y", 0, "0 dB"), hline("y2", -180, "-180 deg")],
       },
     });
     if (window.studyView) window.studyView.tuned = (window.studyView.tuned || 0) + 1;

@@ -25,6 +25,7 @@ export const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel
 export function fmt(v, digits = 1) {
   if (v === null || v === undefined || Number.isNaN(v)) return "—";
   if (typeof v !== "number") return String(v);
+  if (Math.abs(v) < 1e-12) v = 0; // a set-point decayed to 4e-19 rpm is 0 rpm, not a number in exponent form
   if (Math.abs(v) >= 1e5 || (Math.abs(v) < 1e-3 && v !== 0)) return v.toExponential(3);
   return v.toFixed(digits);
 }
