@@ -227,6 +227,42 @@ def search_select(
     return Select(*(table.c[c] for c in columns)).join(page, page.c.id == table.c.id).order_by(*_order(page, key, nulls=True))
 
 
+#: Rows of the list's order a text search with many matches reads before it gives up on finding its page
+#: there: on PostgreSQL with 100 k runs, 4000 rows filter in about 7 ms.
+PROBE_ROWS = 4000
+
+
+def probe_select(
+    sort: str,
+    after: tuple[Any, str] | None,
+    where: Sequence[Any],
+    pattern: str,
+    columns: Sequence[str],
+    limit: int,
+    offset: int = 0,
+) -> Select[*tuple[Any, ...]]:
+    """A page of a text search from the first :data:`PROBE_ROWS` rows of the list's order only.
+
+    For a search with many matches (more than the count's cap) whose matches are dense near the
+    page, this is the page, read in a few milliseconds.  The planner's own plan (an ordered index
+    scan that filters) has no bound: for 11 111 matches that were all older than the newest
+    60 000 runs it read those 60 000 (111 ms at 100 k runs).  When the probe holds fewer than
+    ``limit`` rows the caller falls back to :func:`search_select`, whose work is bounded by the
+    number of matches (22 ms for those 11 111).  Only for a sort that is never NULL: a nullable
+    sort's window is two segments, and the NULL one (few rows) is read through the whole index.
+    """
+    key = KEYSET_SORTS[sort]
+    read = list(dict.fromkeys([*columns, "label", "notes", key.column, "id"]))
+    window = page_select(sort, after, where, read, PROBE_ROWS).subquery()
+    return (
+        Select(*(window.c[c] for c in columns))
+        .where(_matches(window, pattern))
+        .order_by(*_order(window, key, nulls=True))
+        .offset(offset)
+        .limit(limit)
+    )
+
+
 def list_scope(**filters: Any) -> str:
     """A short fingerprint of a list's filters (``None`` for an absent one); its cursors carry it."""
     plain = {k: (v.isoformat() if isinstance(v, datetime) else v) for k, v in sorted(filters.items())}

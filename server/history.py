@@ -24,7 +24,16 @@ from starlette.concurrency import run_in_threadpool
 
 from engine_core import CHANNELS, RUN_KINDS
 from server import schemas as S
-from server.cursor import KEYSET_SORTS, decode_cursor, encode_cursor, list_scope, page_select, page_sql, search_select
+from server.cursor import (
+    KEYSET_SORTS,
+    decode_cursor,
+    encode_cursor,
+    list_scope,
+    page_select,
+    page_sql,
+    probe_select,
+    search_select,
+)
 from server.db import ACTIVE_STATUSES, FastReader, ModelRow, ReadTooSlow, RunRow, utcnow
 from server.errors import Conflict, NotFound, Unprocessable
 from server.model_store import model_summary
@@ -215,9 +224,15 @@ class RunHistory:
             elif total <= LIST_COUNT_CAP:  # few matches: read through the trigram indexes, sorted alone
                 few = search_select(query.sort, after, conds, pattern, _SUMMARY_COLS, query.limit + 1, query.offset)
                 rows = session.exec(few).all()
-            else:  # many matches: the planner's own statement (its ordered scan stops early when they are dense)
+            elif KEYSET_SORTS[query.sort].nullable:  # many matches, a sort read in two segments: the planner's plan
                 page = page_select(query.sort, after, [*conds, *search], _SUMMARY_COLS, query.limit + 1, query.offset)
                 rows = session.exec(page).all()
+            else:  # many matches: dense near the page (the probe finds it), else through the trigram indexes
+                probe = probe_select(query.sort, after, conds, pattern, _SUMMARY_COLS, query.limit + 1, query.offset)
+                rows = session.exec(probe).all()
+                if len(rows) < query.limit + 1:
+                    few = search_select(query.sort, after, conds, pattern, _SUMMARY_COLS, query.limit + 1, query.offset)
+                    rows = session.exec(few).all()
         return _ListPage([dict(zip(_SUMMARY_COLS, r, strict=True)) for r in rows], int(total))
 
     def _list_overlay(self, fetched: _Fetched) -> tuple[Any, ...]:
