@@ -7,8 +7,11 @@ httptools protocol that
 
 * closes a connection whose request headers are not complete ``header_timeout_s`` after
   its first byte (or after the connection opened), and
-* refuses (closes at once) a new connection while ``max_incomplete`` connections are still
-  sending headers, and
+* keeps at most ``max_incomplete`` connections sending headers: a new one over the cap closes
+  the *oldest* of them, not itself.  A client finishes its headers within milliseconds, so a
+  slowloris that keeps the cap full loses its own connections first; refusing the new one
+  instead let one such client (12 connections/s, no credentials) shut every other client out:
+  0 of 46 health checks were answered over 25 s, and
 * answers 431 and closes the connection once a request's line and headers exceed
   ``max_header_bytes``, without waiting for the headers' end (``max_incomplete`` counts
   connections, not bytes, and llhttp sets no bound of its own: 100 MB of headers were buffered
@@ -79,7 +82,7 @@ LINGER_BYTES = 1 << 16
 
 def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_header_bytes: int) -> type[HttpToolsProtocol]:
     """An :class:`HttpToolsProtocol` subclass enforcing the header and body limits (see the module docstring)."""
-    incomplete: set[Any] = set()
+    incomplete: dict[Any, None] = {}  # connections sending headers, oldest first (insertion order)
     too_large = _headers_too_large(max_header_bytes)
 
     class LimitedHttpToolsProtocol(HttpToolsProtocol):
@@ -143,13 +146,14 @@ def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_head
             self.transport.close()
 
         def _track(self) -> None:
-            incomplete.add(self)
+            incomplete.pop(self, None)
+            incomplete[self] = None  # (again) the newest: its present request's headers began now
             if self._deadline is not None:
                 self._deadline.cancel()
             self._deadline = self.loop.call_later(header_timeout_s, self._headers_overdue)
 
         def _untrack(self) -> None:
-            incomplete.discard(self)
+            incomplete.pop(self, None)
             if self._deadline is not None:
                 self._deadline.cancel()
                 self._deadline = None
@@ -161,9 +165,10 @@ def limited_http_protocol(max_incomplete: int, header_timeout_s: float, max_head
 
         def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
             super().connection_made(transport)
-            if len(incomplete) >= max_incomplete:
-                transport.close()
-                return
+            while len(incomplete) >= max_incomplete:
+                oldest = next(iter(incomplete))
+                oldest._untrack()
+                oldest.transport.close()
             self._track()
 
         def on_message_begin(self) -> None:

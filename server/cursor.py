@@ -290,7 +290,10 @@ def _sort_value(key: ListSort, value: Any) -> Any:
         if not isinstance(value, str):
             raise ValueError("a created_at cursor holds an ISO 8601 time")
         when = datetime.fromisoformat(value)
-        return when.replace(tzinfo=UTC) if when.tzinfo is None else when
+        try:
+            return when.replace(tzinfo=UTC) if when.tzinfo is None else when.astimezone(UTC)
+        except OverflowError:
+            raise ValueError("a created_at cursor's time is outside the calendar in UTC") from None
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ValueError("a duration cursor holds a finite number")
     return float(value)
@@ -300,8 +303,8 @@ def decode_cursor(token: str, sort: str, scope: str = "") -> tuple[Any, str]:
     """``(value, id)`` of a cursor made for ``sort`` in list ``scope`` (:func:`list_scope`); a 422 naming ``cursor`` for anything else.
 
     Only what :func:`encode_cursor` writes is taken: a tampered token (an id with characters no id
-    has, a naive or malformed time, a NaN, infinite or non-numeric duration) is refused here rather
-    than reaching the database.
+    has, a malformed time or one outside the calendar in UTC, a NaN, infinite or non-numeric
+    duration) is refused here rather than reaching the database; a time without a zone is UTC.
     """
     if sort not in KEYSET_SORTS:
         raise Unprocessable(f"a cursor pages only the sorts {', '.join(KEYSET_SORTS)}; not sort={sort}", field="cursor")

@@ -132,15 +132,35 @@ class DatasetService:
         return self._store(table, name or Path(file_name).stem, notes, mapping, provenance)
 
     def from_run(self, req: D.DatasetFromRun) -> D.DatasetPublic:
-        """A finished run's stored signals as a dataset (default mapping: throttle command -> engine torque)."""
-        row, data = self.runs.signals.finished_signals(req.run_id)
+        """A finished run's stored signals as a dataset (default mapping: throttle command -> engine torque).
+
+        Channels that are not finite throughout (an identification run's model simulations cover only
+        its validation records) are left out, and the dataset's notes name them.  A validation run's
+        signals are its three torque sequences one after another, with gaps between: not one record.
+        """
+        try:
+            row, data = self.runs.signals.finished_signals(req.run_id)
+        except NotFound as exc:  # the body's field, not a path's id
+            raise NotFound(exc.message, field="run_id") from None
+        if row.kind == "validation":
+            raise Unprocessable(
+                f"run {row.id} is a validation run: its signals are its torque sequences one after another with gaps "
+                "between them, not one uniformly sampled record; make a dataset from a bench, identification, "
+                "sequence or cruise run",
+                field="run_id",
+            )
         channels = {k: np.asarray(v, dtype=np.float64) for k, v in data.items()}
         time_s = channels.pop("time_s")
+        partial = sorted(k for k, v in channels.items() if not np.isfinite(v).all())
+        channels = {k: v for k, v in channels.items() if k not in partial}
         from engine_core import check_table
 
         check_table(time_s, channels)
         units = {"time_s": "s", **channel_units(list(channels))}
-        table = Table(time_s=time_s, channels=channels, units=units, notes=(f"signals of {row.kind} run {row.id}",))
+        notes = [f"signals of {row.kind} run {row.id}"]
+        if partial:
+            notes.append(f"left out, not finite throughout (they cover part of the record): {', '.join(partial)}")
+        table = Table(time_s=time_s, channels=channels, units=units, notes=tuple(notes))
         mapping = req.mapping
         if mapping is None and "throttle_command_deg" in channels:
             out = next(n for n in ("torque_reconstructed_nm", "engine_torque_nm", "torque_flange_nm") if n in channels)

@@ -7,6 +7,7 @@ Every error response has the body ``{"error": {"status", "code", "message", "fie
 
 from __future__ import annotations
 
+import difflib
 import errno
 import json
 import logging
@@ -16,6 +17,7 @@ from typing import Any
 from fastapi import FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError, WebSocketException
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.websockets import WebSocketState
@@ -68,7 +70,8 @@ class WrongKind(Conflict):
     code = "wrong_kind"
 
     def __init__(self, run_id: str, kind: str, wanted: str) -> None:
-        super().__init__(f"run {run_id} is a {kind} run; this applies to {wanted} runs only", field="kind")
+        article = "an" if kind[:1] in "aeiou" else "a"
+        super().__init__(f"run {run_id} is {article} {kind} run; this applies to {wanted} runs only", field="kind")
         self.kind = kind
 
 
@@ -151,10 +154,32 @@ def _loc_field(loc: tuple[Any, ...] | list[Any]) -> str:
 def _validation_message(err: dict[str, Any]) -> str:
     msg = str(err.get("msg", "invalid value"))
     ctx = err.get("ctx") or {}
+    if err.get("type") == "too_long" and isinstance(err.get("input"), str):  # a text checked after its own validator
+        return f"at most {ctx.get('max_length')} characters, not {len(err['input'])}"
     bounds = [f"{k} {ctx[k]}" for k in ("ge", "gt", "le", "lt", "min_length", "max_length") if k in ctx]
     if bounds and not any(str(ctx[k]) in msg for k in ("ge", "gt", "le", "lt") if k in ctx):
         msg = f"{msg} (allowed: {', '.join(bounds)})"
     return msg
+
+
+def _suggestion(request: Request, loc: tuple[Any, ...]) -> str:
+    """``"; did you mean 'x'?"`` for an unknown body field at ``loc``, from the fields of the model it sits in."""
+    route = request.scope.get("route")
+    body = getattr(getattr(route, "body_field", None), "field_info", None)
+    model = getattr(body, "annotation", None)
+    if not loc or loc[0] != "body" or not (isinstance(model, type) and issubclass(model, BaseModel)):
+        return ""
+    for part in loc[1:-1]:
+        field = model.model_fields.get(str(part)) if isinstance(part, str) else None
+        inner = getattr(field, "annotation", None) if field is not None else None
+        if not (isinstance(inner, type) and issubclass(inner, BaseModel)):
+            if isinstance(part, int):
+                continue  # an item of a list: the list's own model stands
+            return ""
+        model = inner
+    key, known = str(loc[-1]), [n for n in model.model_fields if n != str(loc[-1])]
+    close = [n for n in known if n.startswith(key + "_")][:1] or difflib.get_close_matches(key, known, n=1, cutoff=0.75)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -184,12 +209,15 @@ def install_error_handlers(app: FastAPI) -> None:
         return error_response(422, "invalid", str(exc), None)
 
     @app.exception_handler(RequestValidationError)
-    async def _request_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _request_validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = list(exc.errors())
         if not errors:
             return error_response(422, "invalid", "invalid request", None)
         first = errors[0]
-        return error_response(422, "invalid", _validation_message(first), _loc_field(first.get("loc", ())))
+        message = _validation_message(first)
+        if first.get("type") == "extra_forbidden":
+            message = "unknown field, not permitted" + _suggestion(request, tuple(first.get("loc", ())))
+        return error_response(422, "invalid", message, _loc_field(first.get("loc", ())))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:

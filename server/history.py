@@ -15,7 +15,7 @@ import builtins
 import json
 import threading
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import func, or_
@@ -23,6 +23,7 @@ from sqlmodel import col, select
 from starlette.concurrency import run_in_threadpool
 
 from engine_core import CHANNELS, RUN_KINDS
+from server import audit
 from server import schemas as S
 from server.cursor import (
     KEYSET_SORTS,
@@ -38,6 +39,7 @@ from server.db import ACTIVE_STATUSES, FastReader, ModelRow, ReadTooSlow, RunRow
 from server.errors import Conflict, NotFound, Unprocessable
 from server.model_store import model_summary
 from server.principal import current_principal
+from server.query_params import utc_time
 from server.run_context import RunContext, refuse_nul
 from server.schemas import LIST_COUNT_CAP
 from server.storage import SignalsUnreadable, channel_units
@@ -108,9 +110,7 @@ class ListQuery:
             raise Unprocessable(f"unknown run kind {self.kind!r}; allowed: {', '.join(RUN_KINDS)}", field="kind")
         # a time without a zone (``2026-12-13T20:31`` or a bare date) is taken as UTC, the zone runs are stored in
         for name in ("created_after", "created_before"):
-            value = getattr(self, name)
-            if value is not None and value.tzinfo is None:
-                object.__setattr__(self, name, value.replace(tzinfo=UTC))
+            object.__setattr__(self, name, utc_time(getattr(self, name), name))
         refuse_nul(self.q, "q")
 
     @property
@@ -416,6 +416,7 @@ class RunHistory:
         refuse_nul(update.notes, "notes")
 
         fields = {name: value for name, value in (("label", update.label), ("notes", update.notes)) if value is not None}
+        audit.note(**fields)
         if not self.ctx.db.update_run(run_id, **fields):
             raise NotFound(f"no run with id {run_id!r}", field="id")
         return self.get(run_id)

@@ -232,7 +232,7 @@ class LiveManager:
         return dict(vars(demand))
 
     def stop(self, run_id: str, token: str | None, how: StopKind, *, by: str = "operator") -> str:
-        """End the session (``"emergency"``: the safe state first); a normal stop needs the lease if one is held.
+        """End the session (``"emergency"``: the safe state first); a stop or a cancel needs the lease if one is held.
 
         Idempotent: an e-stop of a session already in its safe state, or a stop of one already ending,
         changes nothing.  Returns ``"e_stopped"``, ``"stopping"``, or an ended session's final status.
@@ -246,7 +246,7 @@ class LiveManager:
                 if session.state not in ("safe", "e_stopped"):  # already held safe: the e-stop has taken effect
                     session.emergency_stop(by=by)
             return "e_stopped"
-        with self._acting(run_id, token, lease=how == "operator" and held) as session:
+        with self._acting(run_id, token, lease=how in ("operator", "cancel") and held) as session:
             if session.state == "ended":
                 return session.status  # a repeated stop: the first has ended it
             session.stop(how, by=by)

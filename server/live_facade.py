@@ -40,18 +40,22 @@ class LiveFacade:
     def __init__(self, ctx: RunContext) -> None:
         self.ctx = ctx
 
-    def cancel(self, run_id: str) -> S.RunStatusPublic:
-        """Cancel a queued/running job (a live session is stopped); idempotent: a cancelled run answers ``cancelled``."""
+    def cancel(self, run_id: str, token: str | None = None) -> S.RunStatusPublic:
+        """Cancel a queued/running job (a live session is stopped); idempotent: a cancelled run answers ``cancelled``.
+
+        A live session whose lease is held is cancelled only with its ``token``, as it is stopped (the
+        E-stop is what anyone may press); found in review: a bare cancel ended a leased session.
+        """
         row = self.ctx.row(run_id)
         if row.status == "cancelled":
+            audit.unchanged()  # idempotent: nothing changed, no entry
             return S.RunStatusPublic(id=run_id, status="cancelled")
         if row.status not in ACTIVE_STATUSES:
             raise Conflict(f"run {run_id} is already {row.status}", field="status")
         if (owner := self._live_elsewhere(row)) is not None:
-            return S.RunStatusPublic.model_validate(self._forward(owner, run_id, "cancel", {}))
+            return S.RunStatusPublic.model_validate(self._forward(owner, run_id, "cancel", {"token": token}))
         if self.ctx.live.get(run_id) is not None:
-            # any client may end a session this way, as with the e-stop
-            self.ctx.live.stop(run_id, None, "cancel", by=current_principal().username)
+            self.ctx.live.stop(run_id, token, "cancel", by=current_principal().username)
         elif not self.ctx.jobs.cancel(run_id) and not (
             self.ctx.replicas is not None and self.ctx.replicas.cancel_elsewhere(run_id)
         ):
@@ -81,7 +85,7 @@ class LiveFacade:
             self.release(run_id, token)
             return {}
         if action == "cancel":
-            out = self.cancel(run_id)
+            out = self.cancel(run_id, token)
         elif action == "command":
             out = self.command(run_id, token, S.LiveCommandIn.model_validate(args["body"]))
         elif action == "stop":
@@ -152,6 +156,7 @@ class LiveFacade:
             args = {"token": token, "emergency": emergency}
             return S.RunStatusPublic.model_validate(self._forward(owner, run_id, "stop", args))
         if self._ended(row):
+            audit.unchanged()  # a repeated stop changes nothing: no entry (any operator could write e-stop records)
             return S.RunStatusPublic.model_validate({"id": run_id, "status": row.status})
         self._live_or_conflict(run_id)
         status = self.ctx.live.stop(run_id, token, "emergency" if emergency else "operator", by=current_principal().username)

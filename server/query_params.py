@@ -10,6 +10,8 @@ input: an ``error`` message with the 422 body, then close code 4422.
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+
 from fastapi.dependencies import utils as dependency_utils
 from fastapi.dependencies.models import Dependant
 from fastapi.routing import APIRoute, APIWebSocketRoute
@@ -64,3 +66,17 @@ def split_channels(channels: str) -> list[str]:
             f"channels {channels!r} names no channel: give a comma-separated list, or leave it out for all", field="channels"
         )
     return names
+
+
+def utc_time(value: datetime | None, field: str) -> datetime | None:
+    """A time filter in UTC (a time without a zone is taken as UTC, the zone runs are stored in).
+
+    A 422 naming ``field`` for a time whose UTC form is outside the calendar (``9999-12-31T23:59:59-23:59``):
+    it reached the database's conversion and was a 500.
+    """
+    if value is None:
+        return None
+    try:
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+    except OverflowError:
+        raise Unprocessable(f"{value.isoformat()} is outside the years 1-9999 in UTC", field=field) from None

@@ -73,6 +73,8 @@ def mat_variables(model: IdentifiedModel) -> dict[str, Any]:
 
 def python_snippet(model: IdentifiedModel) -> str:
     """Python source that rebuilds the linear part of ``model`` as a python-control system ``sys``."""
+    if model.method == "narx":
+        raise ConfigError("format", "a 'narx' model is nonlinear and has no python-control form; export its JSON document")
     v = mat_variables(model)
 
     def arr(x: Any) -> str:

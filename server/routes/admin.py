@@ -11,6 +11,7 @@ from fastapi.responses import StreamingResponse
 from server import audit
 from server import identity_schemas as I
 from server.permissions import require
+from server.query_params import utc_time
 from server.retention import Retention
 from server.users import Identity, UserInfo
 
@@ -29,10 +30,6 @@ def _retention(request: Request) -> Retention:
 
 def _user(u: UserInfo) -> I.UserPublic:
     return I.UserPublic(username=u.username, role=u.role, created_at=u.created_at, url=f"/api/users/{u.username}")
-
-
-def _utc(t: datetime | None) -> datetime | None:
-    return t.replace(tzinfo=UTC) if t is not None and t.tzinfo is None else t
 
 
 Admin = [require("admin")]
@@ -109,7 +106,7 @@ def audit_log(
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> I.AuditPage:
     """Audit entries, newest first, filtered by actor, action (prefix), target and time."""
-    q = audit.AuditQuery(actor, action, target, _utc(after), _utc(before), limit, offset)
+    q = audit.AuditQuery(actor, action, target, utc_time(after, "after"), utc_time(before, "before"), limit, offset)
     rows, total = audit.query(request.app.state.service.db, q)
     items = [I.AuditEntry.model_validate(r, from_attributes=True) for r in rows]
     return I.AuditPage(items=items, total=total, limit=limit, offset=offset)
@@ -125,7 +122,7 @@ def audit_csv(
     before: datetime | None = None,
 ) -> StreamingResponse:
     """The filtered audit log as CSV, oldest first (streamed a page at a time)."""
-    q = audit.AuditQuery(actor, action, target, _utc(after), _utc(before))
+    q = audit.AuditQuery(actor, action, target, utc_time(after, "after"), utc_time(before, "before"))
     return StreamingResponse(
         audit.csv_lines(request.app.state.service.db, q),
         media_type="text/csv",
@@ -141,7 +138,7 @@ def deleted_runs(request: Request) -> list[I.DeletedRun]:
             kind=r.kind,
             label=r.label,
             created_by=r.created_by,
-            deleted_at=_utc(r.deleted_at),  # type: ignore[arg-type]
+            deleted_at=r.deleted_at if r.deleted_at is None or r.deleted_at.tzinfo else r.deleted_at.replace(tzinfo=UTC),  # type: ignore[arg-type]
             deleted_by=r.deleted_by,
             purge_at=purge,
         )
@@ -163,7 +160,7 @@ def deleted_datasets(request: Request) -> list[I.DeletedDataset]:
             id=r.id,
             name=r.name,
             created_by=r.created_by,
-            deleted_at=_utc(r.deleted_at),  # type: ignore[arg-type]
+            deleted_at=r.deleted_at if r.deleted_at is None or r.deleted_at.tzinfo else r.deleted_at.replace(tzinfo=UTC),  # type: ignore[arg-type]
             deleted_by=r.deleted_by,
             purge_at=purge,
         )

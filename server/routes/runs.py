@@ -7,7 +7,7 @@ from datetime import datetime
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
@@ -171,10 +171,15 @@ def delete_run(run_id: str, service: Service) -> Response:
     responses={404: {}, 409: {}},
     dependencies=[require("engineer", audit="run.cancel", owner=True)],
 )
-def cancel_run(run_id: str, service: Service) -> S.RunStatusPublic:
+def cancel_run(
+    run_id: str,
+    service: Service,
+    x_lease_token: Annotated[str | None, Header(alias="X-Lease-Token", max_length=200)] = None,
+) -> S.RunStatusPublic:
     """Cancel a queued or running run (a live session ends as ``cancelled``); idempotent: a cancelled run
-    answers ``cancelled``.  A run that ended otherwise is a 409 naming ``status``."""
-    return service.sessions.cancel(run_id)
+    answers ``cancelled``.  A run that ended otherwise is a 409 naming ``status``.  A live session whose
+    lease is held needs its token (``X-Lease-Token``), as for ``/stop``: a 409 naming it otherwise."""
+    return service.sessions.cancel(run_id, x_lease_token)
 
 
 @router.post(

@@ -13,7 +13,7 @@ from fastapi import APIRouter, Depends
 from pydantic import BaseModel, ConfigDict, Field
 
 from engine_core import PointGains, ShaftParamsConfig
-from server.errors import Unprocessable
+from server.errors import NotFound, Unprocessable
 from server.permissions import require
 from server.routes import get_service
 from server.services import RunService
@@ -70,7 +70,10 @@ class TunerResponse(BaseModel):
 def tune(body: TunerRequest, service: Service) -> TunerResponse:
     from engine_core import tune_stored_model  # the control stack loads here, off the server's start-up path
 
-    stored = service.models.get_model(body.model_id)
+    try:
+        stored = service.models.get_model(body.model_id)
+    except NotFound as exc:  # the body's field, not a path's id
+        raise NotFound(exc.message, field="model_id") from None
     data: dict[str, Any] = stored.data
     if data.get("method") != "ss":
         raise Unprocessable(

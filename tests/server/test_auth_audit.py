@@ -480,6 +480,16 @@ def test_entries_say_what_was_commanded_and_a_lease_heartbeat_is_not_a_change(wo
     assert r.status_code == 200, r.text
     assert world.last_entry("live.ramps")["detail"]["speed_rpm_per_s"] == 250.0
     assert world.call("operator1", "POST", f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
+    wait_for(lambda: world.call("viewer1", "GET", f"/api/runs/{rid}").json()["status"] in TERMINAL, what="the stop")
+    # found in the security review: a stop or e-stop of an ended session changed nothing but wrote an entry each
+    before = world.audit_total()
+    for action in ("stop", "estop"):
+        assert world.call("operator2", "POST", f"/api/runs/{rid}/{action}").status_code == 202
+    assert world.audit_total() == before
+    done = world.finished_run()
+    r = world.call("engineer1", "PATCH", f"/api/runs/{done}", json={"label": "new label", "notes": "n1"})
+    assert r.status_code == 200, r.text
+    assert world.last_entry("run.annotate")["detail"] == {"label": "new label", "notes": "n1"}
 
 
 def test_soft_delete_restore_and_purge(world: World) -> None:

@@ -401,3 +401,23 @@ def test_dataset_signals_take_a_channels_filter_as_a_runs_do(client: TestClient)
     )
     none = client.get(f"/api/datasets/{dataset_id}/signals", params={"channels": ","})
     assert none.status_code == 422 and none.json()["error"]["field"] == "channels", none.text
+
+
+def test_a_dataset_from_an_identification_run_leaves_out_its_partial_model_channels(client: TestClient) -> None:
+    """Found in review: from-run refused the server's own identification runs (their model simulations are NaN
+    outside the validation records) and answered a validation run with "2 gap(s) in the time grid"."""
+    rid = client.post("/api/runs", json={"kind": "identification", "methods": ["ss"]}).json()["id"]
+    assert wait_terminal(client, rid, timeout_s=120.0)["status"] == "succeeded"
+    stored = client.get(f"/api/runs/{rid}/signals", params={"max_points": 1_000_000}).json()["channels"]
+    partial = sorted(k for k, v in stored.items() if any(x is None for x in v))
+    assert partial, "the oracle needs a channel that is not finite throughout"
+    r = client.post("/api/datasets/from-run", json={"run_id": rid})
+    assert r.status_code == 201, r.text
+    names = {c["name"] for c in r.json()["channels"]}
+    assert not names & set(partial) and {"throttle_command_deg", "engine_torque_nm"} <= names
+    assert any(", ".join(partial) in note for note in r.json()["import_notes"]), r.json()["import_notes"]
+    val = client.post("/api/runs", json={"kind": "validation", "methods": ["ss"]}).json()["id"]
+    assert wait_terminal(client, val, timeout_s=120.0)["status"] == "succeeded"
+    refused = client.post("/api/datasets/from-run", json={"run_id": val})
+    assert refused.status_code == 422 and refused.json()["error"]["field"] == "run_id"
+    assert "validation run" in refused.json()["error"]["message"]

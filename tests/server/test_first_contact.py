@@ -116,3 +116,28 @@ def test_study_summaries_are_published_in_openapi(client: TestClient) -> None:
     } <= refs
     assert spec["MethodFit"]["properties"]["input_delay_samples"]["anyOf"][0]["type"] == "integer"
     assert spec["LoopRmse"]["required"] == ["rmse_nm", "diverged", "oscillating"]
+
+
+def test_typos_in_any_json_body_suggest_the_field_of_that_body(client: TestClient) -> None:
+    """Found in review: only run documents suggested a field; the tuner, a relabel and a live command said only
+    "Extra inputs are not permitted".  A text over its length said "at most 200 items"."""
+    rid = client.post("/api/runs", json={"kind": "bench", "duration_s": 0.5}).json()["id"]
+    err = _error(client.patch(f"/api/runs/{rid}", json={"lable": "x"}), 422)
+    assert err["field"] == "lable" and "did you mean 'label'?" in err["message"]
+    err = _error(client.post("/api/tuner", json={"model_id": "m", "ms_targt": 1.5}), 422)
+    assert err["field"] == "ms_targt" and "did you mean 'ms_target'?" in err["message"]
+    err = _error(client.post("/api/tuner", json={"model_id": "m", "shaft": {"inertia": 0.1}}), 422)
+    assert err["field"] == "shaft.inertia" and "did you mean 'inertia_kgm2'?" in err["message"]
+    err = _error(client.patch(f"/api/runs/{rid}", json={"label": "x" * 500}), 422)
+    assert err["field"] == "label" and err["message"] == "at most 200 characters, not 500"
+    # a 404 for an id sent in the body names that body field
+    assert _error(client.post("/api/tuner", json={"model_id": "nope"}), 404)["field"] == "model_id"
+    assert _error(client.post("/api/datasets/from-run", json={"run_id": "nope"}), 404)["field"] == "run_id"
+
+
+def test_a_time_outside_the_calendar_in_utc_is_a_422(client: TestClient) -> None:
+    """Found in the security review: a time whose UTC form is past year 9999 reached the database's conversion (500)."""
+    for params in ({"created_after": "9999-12-31T23:59:59-23:59"}, {"created_before": "0001-01-01T00:00:00+23:59"}):
+        err = _error(client.get("/api/runs", params=params), 422)
+        assert err["field"] == next(iter(params)) and "outside the years 1-9999" in err["message"]
+    assert _error(client.get("/api/audit", params={"after": "9999-12-31T23:59:59-23:59"}), 422)["field"] == "after"

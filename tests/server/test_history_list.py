@@ -213,6 +213,7 @@ def test_tampered_cursors_are_422_never_500(client: TestClient) -> None:
         (_token(made_for, "2026-01-01T00:00:00+00:00", run_id + "\x00", made_in), "-created_at"),
         (_token(made_for, "2026-01-01 00:00", "a" * 41, made_in), "-created_at"),
         (_token(made_for, "yesterday", run_id, made_in), "-created_at"),
+        (_token(made_for, "9999-12-31T23:59:59-23:59", run_id, made_in), "-created_at"),  # past year 9999 in UTC
         (_token(made_for, 12.5, run_id, made_in), "-created_at"),
         (_token("-duration", True, run_id, made_in), "-duration"),
         (_token("-duration", 1e308 * 10, run_id, made_in), "-duration"),

@@ -253,3 +253,15 @@ def test_an_emergency_stop_does_not_wait_behind_the_apis_busy_thread(client: Tes
     assert order == ["estop", "list"], order
     assert client.post(f"/api/runs/{rid}/stop", headers=hdr).status_code == 202
     assert wait_terminal(client, rid)["status"] == "e_stopped"
+
+
+def test_a_cancel_of_a_leased_session_needs_the_lease_as_a_stop_does(client: TestClient) -> None:
+    """Found in review: a bare ``POST /cancel`` from another client ended a session whose lease was held, while
+    ``/stop`` without the token was a 409.  The E-stop stays open to anyone (another test)."""
+    rid, hdr = start(client)
+    r = client.post(f"/api/runs/{rid}/cancel")
+    assert r.status_code == 409 and r.json()["error"]["field"] == "X-Lease-Token", r.text
+    assert client.post(f"/api/runs/{rid}/cancel", headers={"X-Lease-Token": "not-it"}).status_code == 409
+    assert client.get(f"/api/runs/{rid}").json()["status"] == "running"
+    assert client.post(f"/api/runs/{rid}/cancel", headers=hdr).status_code == 202
+    assert wait_terminal(client, rid)["status"] == "cancelled"

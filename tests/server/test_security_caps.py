@@ -133,8 +133,12 @@ def test_connections_with_unfinished_headers_are_capped_and_timed_out(tmp_path: 
                 except ConnectionResetError:
                     return True
 
-            refused = sum(closed(s) for s in socks)
-            assert refused == 3, f"{refused} of 8 closed; 5 unfinished may stay open until the header timeout"
+            shed = [closed(s) for s in socks]
+            # the 3 oldest are shed for the newer ones (found in review: closing the new one instead let one
+            # slowloris client keep every other client out)
+            assert shed == [True] * 3 + [False] * 5, f"{shed}: the 5 newest unfinished stay open until the header timeout"
+            # while the cap is full, a client that sends whole headers is still served
+            assert httpx.get(f"{base}/api/runs", timeout=5).status_code == 200
             time.sleep(1.5)  # past header_timeout_s: the others are closed too
             assert all(closed(s) for s in socks)
             assert httpx.get(f"{base}/api/runs", timeout=5).status_code == 200  # and the server still serves
