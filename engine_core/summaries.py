@@ -292,8 +292,15 @@ class ControllerMetrics(_Doc):
     )
     saturation_time_s: float
     status: str
-    ms: float | None = Field(default=None, description="worst Ms at the scheduling points")
-    ms_between_points: float | None = Field(default=None, description="worst Ms of the interpolated controller between points")
+    ms: float | None = Field(
+        default=None,
+        description="worst Ms at the scheduling points; null: a checked loop is unstable (Ms unbounded) or not checked",
+    )
+    ms_between_points: float | None = Field(
+        default=None,
+        description="worst Ms of the interpolated controller between points; null: a checked loop is unstable (Ms unbounded) (unstable_loops_between_points "
+        "counts them) or there is one point",
+    )
     unstable_loops: int = Field(default=0, description="checked loops at the scheduling points that are unstable (ms is None)")
     unstable_loops_between_points: int = Field(
         default=0, description="checked loops between the points that are unstable (ms_between_points is None)"
@@ -325,9 +332,13 @@ class RobustnessStudy(_Doc):
     duration_s: float
     controllers: list[str]
     scenarios: dict[str, RobustnessScenario]
-    controller_ms: dict[str, float | None] = Field(description="each controller's Ms at the scheduling points")
+    controller_ms: dict[str, float | None] = Field(
+        description="each controller's Ms at the scheduling points; null: a checked loop is unstable (Ms unbounded)"
+    )
     controller_ms_between_points: dict[str, float | None] | None = Field(
-        default=None, description="each controller's worst Ms between the points (None: one point, or stored before it was kept)"
+        default=None,
+        description="each controller's worst Ms between the points, a value null: a checked loop is unstable (Ms unbounded); the whole field null: one point, "
+        "or stored before it was kept",
     )
     notes: list[str] = Field(default_factory=list, description="one sentence per row the table alone would mislead on")
 
@@ -444,8 +455,13 @@ class CruiseDesignSummary(_Doc):
     fixed_pid: FixedPidDesign
     ms_max: float
     combined_ms_max: float
-    controller_ms: dict[str, float | None]
-    controller_ms_between_points: dict[str, float | None] | None
+    controller_ms: dict[str, float | None] = Field(
+        description="each controller's worst Ms at the points; null: a checked loop is unstable (Ms unbounded). The measured-load DOB is feed-forward of the "
+        "measured torque, so its loop is the GS PID's and so is its Ms"
+    )
+    controller_ms_between_points: dict[str, float | None] | None = Field(
+        description="the same between the points; the whole field null for one point"
+    )
     checks: dict[str, list[CombinedCheck]]
     flagged: list[str]
     off_grid_rule: str

@@ -167,7 +167,7 @@ class RunList(BaseModel):
     total_capped: bool = Field(description="more runs match than total says")
     has_more: bool = Field(description="a page follows this one")
     next_cursor: str | None = Field(
-        description="pass as cursor for the next page, read from the index however deep (created_at and duration sorts)"
+        description="pass as cursor for the next page (same sort and filters), read from the index however deep (every sort)"
     )
     limit: int
     offset: int

@@ -59,6 +59,10 @@ def recovery(
     """Robust recovery time (see the module docstring) of ``error_rpm`` sampled at ``time_s``."""
     dt = float(time_s[1] - time_s[0]) if len(time_s) > 1 else 1e-3
     n_dwell = max(round(min_dwell_s / dt), 1)
+    if float(time_s[-1]) + dt - load_settled_s < min_dwell_s:
+        # the load still changed within the run's last dwell (a run shorter than its ramp): nothing recovered
+        # yet, and a recovery time of 0 would say it had (found in review: a 10 s sweep member of the 2-12 s ramp)
+        return Recovery(0.0, False, load_settled_s)
     raw = np.abs(error_rpm) > band_rpm
     outside = raw.copy()
     # Close short gaps inside the band, then keep the excursions that are long and really outside.

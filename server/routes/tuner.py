@@ -55,6 +55,7 @@ class TunerResponse(BaseModel):
     speed_rpm: float | None
     ms_target: float | None
     gains: dict[str, float]
+    point_gains: PointGains = Field(description="the gains as a cruise run's `gains` item takes them (throttle_deg included)")
     loop: TunerLoop
     time_s: list[float]
     reference_speed_rpm: list[float]
@@ -97,6 +98,7 @@ def tune(body: TunerRequest, service: Service) -> TunerResponse:
         speed_rpm=stored.speed_rpm,
         ms_target=res.ms_target,
         gains=dict(res.gains.__dict__),
+        point_gains=PointGains(throttle_deg=float(data["model"]["u_offset"]), **res.gains.__dict__),
         loop=TunerLoop(
             ms=rep.ms if math.isfinite(rep.ms) else None,
             gain_margin=rep.gain_margin,

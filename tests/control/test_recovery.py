@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -82,3 +83,13 @@ def test_a_train_of_noise_spikes_is_no_excursion() -> None:
     for k in range(10_000, 12_000, 30):
         held[k : k + 10] = 6.0
     assert abs(recovery(time_s, held, 5.0, 2.0).recovery_time_s - 10.0) <= 0.03
+
+
+def test_a_run_that_ends_before_the_load_settles_has_not_recovered() -> None:
+    """Found in review: a 10 s run of the 2-12 s ramp reported recovered with recovery time 0 (the load's last change
+    was its last sample)."""
+    load = np.clip((time_s - 2.0) / 10.0, 0.0, 1.0) * 60.0 + 10.0
+    short = time_s < 10.0
+    settled = load_settled_s(time_s[short], load[short])
+    assert settled == pytest.approx(time_s[short][-1])
+    assert not recovery(time_s[short], np.zeros(short.sum()), 5.0, settled).recovered

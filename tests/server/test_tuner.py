@@ -41,7 +41,8 @@ def test_tune_on_a_stored_model_then_run_with_the_saved_gains(client: TestClient
     assert rng.status_code == 422 and rng.json()["error"]["field"] == "ms_target"
 
     # saved gains are used by a cruise run, on the same stored models, and marked as hand-edited
-    saved = {"throttle_deg": 5.0, **faster["gains"]}
+    saved = faster["point_gains"]  # posted back as is (found in review: gains lacked the point's throttle)
+    assert saved == {"throttle_deg": 5.0, **faster["gains"]}
     r2 = client.post("/api/runs", json={**ONE_POINT, "gains": [saved], "model_ids": [models["ss"]["id"], models["tf"]["id"]]})
     assert r2.status_code == 201, r2.text
     run2 = wait_terminal(client, r2.json()["id"], timeout_s=120.0)
