@@ -47,7 +47,22 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
     if bad_query is not None:
         await _error_close(websocket, bad_query.status, bad_query.code, bad_query.message, bad_query.field)
         return
-    names = [n for n, _ in CHANNELS if n != "time_s"]
+    try:
+        run = await _off_loop(websocket, service.history.get, run_id)
+    except ApiError as exc:
+        await _error_close(websocket, exc.status, exc.code, exc.message, exc.field)
+        return
+    streamed = run.kind in STREAMED_KINDS
+    names = [n for n, _ in CHANNELS if n != "time_s"] if streamed else []
+    if channels and not streamed:  # found in review: a cruise run's hello listed the bench channels it never sends
+        await _error_close(
+            websocket,
+            422,
+            "invalid",
+            f"a {run.kind} run streams its progress, not signals; read /api/runs/{run_id}/signals once it has ended",
+            "channels",
+        )
+        return
     if channels:
         try:
             names = [n for n in split_channels(channels) if n != "time_s"]
@@ -65,18 +80,16 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
     sub = hub.subscribe(run_id, tuple(names) if channels else None)
     try:
         if sub is None:
-            try:
-                run = await _off_loop(websocket, service.history.get, run_id)
-            except ApiError as exc:
-                await _error_close(websocket, exc.status, exc.code, exc.message, exc.field)
-                return
-            hello = stream_message("hello", run_id=run_id, status=run.status, units=_units(names))
+            run = await _off_loop(websocket, service.history.get, run_id)  # its status now, past the subscription
+            hello = stream_message("hello", run_id=run_id, status=run.status, units=_units(names) if streamed else {})
             await websocket.send_text(json.dumps(hello))
             await websocket.send_text(json.dumps(stream_message("end", status=run.status)))
             await websocket.close()
             return
         status = (await _off_loop(websocket, service.history.get, run_id)).status  # queued or running: the stored truth
-        await websocket.send_text(json.dumps(stream_message("hello", run_id=run_id, status=status, units=_units(names))))
+        await websocket.send_text(
+            json.dumps(stream_message("hello", run_id=run_id, status=status, units=_units(names) if streamed else {}))
+        )
         receiver = asyncio.create_task(_drain(websocket))
         loop = asyncio.get_running_loop()
         check_s = service.settings.stream_auth_check_s if service.settings.auth_enabled else None
@@ -123,6 +136,10 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
         if sub is not None:
             hub.unsubscribe(run_id, sub)
 
+
+#: Run kinds whose signals stream as frames while they run (the simulator's chunks); the others stream their
+#: progress and their end, and their hello lists no channels.
+STREAMED_KINDS = ("bench", "live")
 
 _T = TypeVar("_T")
 

@@ -109,7 +109,7 @@ def test_paper_run_uses_one_operating_point(monkeypatch: pytest.MonkeyPatch) -> 
     """Defect 2: {"kind": "paper", "speed_rpm": 2500} used 2000 rpm models for identification and validation."""
     seen: dict[str, float] = {}
 
-    def fake_identification(idc, should_cancel=None):  # type: ignore[no-untyped-def]
+    def fake_identification(idc, on_progress=None, should_cancel=None):  # type: ignore[no-untyped-def]
         seen["identification_speed_rpm"] = idc.speed_rpm
         raise studies.StudyCancelled("stop after looking")
 
@@ -118,7 +118,7 @@ def test_paper_run_uses_one_operating_point(monkeypatch: pytest.MonkeyPatch) -> 
         studies.paper_study(PaperConfig(kind="paper", speed_rpm=2500.0))
     assert seen["identification_speed_rpm"] == 2500.0
 
-    def fake_validate(vcfg, models, u0, should_cancel=None):  # type: ignore[no-untyped-def]
+    def fake_validate(vcfg, models, u0, should_cancel=None, progress=None):  # type: ignore[no-untyped-def]
         seen["validation_speed_rpm"] = vcfg.speed_rpm
         raise studies.StudyCancelled("stop after looking")
 

@@ -392,9 +392,10 @@ def test_openapi_documents_every_refusal_a_routes_permission_can_give(client: Te
 
 def test_cancel_ends_a_live_session_as_a_cancel_not_an_emergency_stop(client: TestClient) -> None:
     rid = client.post("/api/runs", json={"kind": "live", "realtime_factor": 5.0, "max_duration_s": 60}).json()["id"]
-    client.post(f"/api/runs/{rid}/lease")  # another client holds control ...
+    hdr = {"X-Lease-Token": client.post(f"/api/runs/{rid}/lease").json()["token"]}  # another client holds control ...
     assert client.post(f"/api/runs/{rid}/stop").status_code == 409  # ... so a normal stop needs its token
-    assert client.post(f"/api/runs/{rid}/cancel").json() == {"id": rid, "status": "cancelling"}  # a cancel does not
+    assert client.post(f"/api/runs/{rid}/cancel").status_code == 409  # and so does a cancel (only the e-stop does not)
+    assert client.post(f"/api/runs/{rid}/cancel", headers=hdr).json() == {"id": rid, "status": "cancelling"}
     run = wait_terminal(client, rid)
     assert run["status"] == "cancelled" and run["reason"].startswith("cancelled by request at"), run["reason"]
     assert [e["kind"] for e in run["events"] if e["kind"] != "state"] == ["cancelled"]

@@ -348,3 +348,24 @@ def test_every_event_kind_the_code_emits_is_in_the_catalogue() -> None:
         found |= set(re.findall(r'\(L\.FLAG_[A-Z_]+, "([a-z_]+)"', text))
     assert {"trip", "command", "alarm", "lease_takeover", "sequence", "overspeed_warning"} <= found, found
     assert found <= set(STREAM_EVENT_KINDS), found - set(STREAM_EVENT_KINDS)
+
+
+def test_a_run_that_streams_no_signals_says_so_in_its_hello_and_refuses_channels(
+    http: httpx.Client, server: tuple[str, Path]
+) -> None:
+    """Found in review: an identification (or cruise, validation) run's hello listed the 25 bench channels it never
+    sends, and ``?channels=`` of them was taken.  Only bench runs and live sessions stream signals."""
+    rid = http.post("/api/runs", json={"kind": "identification", "methods": ["ss"]}).json()["id"]
+    assert wait_terminal(http, rid, timeout_s=120.0)["status"] == "succeeded"
+    base = server[0].replace("http://", "ws://") + f"/api/runs/{rid}/stream"
+    with connect(base, open_timeout=10) as ws:
+        hello = json.loads(ws.recv(timeout=10))
+        assert hello["type"] == "hello" and hello["units"] == {}, hello
+        assert json.loads(ws.recv(timeout=10))["type"] == "end"
+    with connect(f"{base}?channels=speed_rpm", open_timeout=10) as ws:
+        msg = json.loads(ws.recv(timeout=10))
+        assert msg["type"] == "error" and msg["error"]["field"] == "channels", msg
+        assert "streams its progress, not signals" in msg["error"]["message"]
+        with pytest.raises(ConnectionClosed):
+            ws.recv(timeout=10)
+        assert ws.close_code == 4422

@@ -7,6 +7,8 @@ import { setStatus } from "./app.js";
 import { STUDY_KINDS, renderStudy } from "./studies.js";
 
 const ACTIVE = ["queued", "running"];
+/** Run kinds whose signals stream while they run (server/routes/stream.py STREAMED_KINDS). */
+const STREAMED_KINDS = ["bench", "live"];
 export const RUN_PLOTS = [
   ["plot-speed", "Shaft speed", "speed [rpm]", ["speed_rpm", "speed_setpoint_rpm", "speed_measured_rpm"]],
   ["plot-torque", "Torques", "torque [Nm]", ["engine_torque_nm", "dyno_torque_nm", "load_torque_nm"]],
@@ -488,7 +490,17 @@ export async function renderRun(root, id) {
       clearTimeout(pollTimer);
     };
   }
-  if (ACTIVE.includes(run.status)) {
+  if (ACTIVE.includes(run.status) && !STREAMED_KINDS.includes(run.kind)) {
+    // a sequence, replay or sweep streams no signals (the server refuses channels for it): its progress, polled
+    const poll = async () => {
+      if (disposed) return;
+      const r = await api.getRun(id);
+      paint(r);
+      if (ACTIVE.includes(r.status)) pollTimer = setTimeout(poll, 500);
+      else if (r.n_samples) await plotStored();
+    };
+    pollTimer = setTimeout(poll, 500);
+  } else if (ACTIVE.includes(run.status)) {
     // stream: progress + a live preview of speed and torque
     live.hidden = false;
     const charts = [
