@@ -29,6 +29,7 @@ from sqlalchemy import create_engine, insert, text
 
 from server.cursor import encode_cursor
 from server.db import Database, RunRow
+from server.history import ListQuery
 from server.testing import postgres_database, start_server, stop_server
 
 CONFIG = {"kind": "bench", "duration_s": 10.0, "label": "", "seed": 0, "throttle": {"type": "constant", "value_deg": 5.0}}
@@ -110,8 +111,8 @@ def measure(base_url: str, ids: list[str], n_requests: int) -> dict[str, tuple[f
 
 
 def _deep_cursor(ids: list[str], k: int) -> str:
-    """The newest-first cursor just after run ``k`` of :func:`seed`."""
-    return encode_cursor("-created_at", T0 + timedelta(seconds=30 * k), ids[k])
+    """The newest-first cursor just after run ``k`` of :func:`seed`, in the unfiltered list (its scope)."""
+    return encode_cursor("-created_at", T0 + timedelta(seconds=30 * k), ids[k], ListQuery().scope)
 
 
 def main() -> None:
