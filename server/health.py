@@ -99,7 +99,11 @@ def health_report(settings: Settings, db: Database, jobs: JobRunner, live_sessio
 
 
 class WriteGuard:
-    """Refuse state-changing API requests with 503 (database gone) or 507 (disk full) before they run."""
+    """Refuse API requests with 503 (database gone: reads too) and state-changing ones with 507 (disk full) before they run.
+
+    A read of a deleted SQLite file re-created it empty: the history then answered a 500 ("no such
+    table") or, for models, an empty list, as if nothing had been stored (found in review).
+    """
 
     def __init__(self, app: ASGIApp, settings: Settings, db: Database) -> None:
         self.app = app
@@ -107,13 +111,13 @@ class WriteGuard:
         self.db = db
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http" and scope["method"] in UNSAFE_METHODS and scope["path"].startswith("/api/"):
-            problem = self.db.file_problem()
-            if problem:
-                await error_response(503, "database_unavailable", f"{problem}; nothing can be stored", "database")(
-                    scope, receive, send
-                )
-                return
+        api = scope["type"] == "http" and scope["path"].startswith("/api/") and scope["path"] != "/api/health"
+        if api and (problem := self.db.file_problem()):
+            await error_response(
+                503, "database_unavailable", f"{problem}; nothing can be read or stored, restart the server", "database"
+            )(scope, receive, send)
+            return
+        if api and scope["method"] in UNSAFE_METHODS:
             full = disk_problem(self.settings)
             if full:
                 await error_response(507, "insufficient_storage", f"{full}; nothing can be stored", "data_dir")(

@@ -108,6 +108,12 @@ def test_deleted_database_refuses_writes_and_health_names_it(tmp_path: Path) -> 
         health = c.get("/api/health")
         assert health.status_code == 503 and health.json()["failing"] == ["database"]
         assert "missing" in next(ch for ch in health.json()["checks"] if ch["name"] == "database")["detail"]
+        # reads too (found in review: a read re-created the file empty, then the list was a 500 and models an
+        # empty list, as if nothing had been stored)
+        for path in ("/api/runs", "/api/models", "/api/datasets"):
+            r = c.get(path)
+            assert r.status_code == 503 and r.json()["error"]["code"] == "database_unavailable", (path, r.text)
+        assert not (settings.data_dir / "enginebench.sqlite3").exists()
 
 
 def test_a_second_server_on_the_same_data_directory_refuses_to_start(tmp_path: Path) -> None:

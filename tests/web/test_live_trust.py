@@ -141,4 +141,17 @@ def test_the_run_view_lists_skipped_steps_and_fits_the_width(browser, server, sc
                     f"(() => {{ const e = document.querySelector('{box}'); return e.scrollWidth - e.clientWidth; }})()"
                 )
                 assert over <= 1, f"{box} scrolls sideways by {over} px at {size[0]}"
+        # ... and break an identifier only after an underscore, never inside a word (found in review:
+        # "emergency_sto p", "speed_measured_rp m"): each text piece of an alarm cell is on one line
+        split = page.evaluate(
+            r"""() => [...document.querySelectorAll('#run-alarms td')].flatMap(td => {
+                 const w = document.createTreeWalker(td, NodeFilter.SHOW_TEXT), out = [];
+                 for (let n = w.nextNode(); n; n = w.nextNode()) {
+                   const r = document.createRange(); r.selectNodeContents(n);
+                   const lines = new Set([...r.getClientRects()].map(x => Math.round(x.top)));
+                   if (lines.size > 1 && !/\s/.test(n.textContent.trim())) out.push(n.textContent);
+                 }
+                 return out; })"""
+        )
+        assert not split, f"words broken inside at {size[0]}: {split}"
         shot(page, screenshots, f"run-sequence-skipped-{size[0]}")

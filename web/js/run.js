@@ -1,7 +1,20 @@
 // Run view: status, progress + cancel while running (stream), summary, events, plots, annotation, export, rerun, delete.
 // A running live session gets Stop / Emergency stop / Open in console instead of Cancel and Rerun; an ended one's Rerun replays it.
 import { api, openStream } from "./api.js";
-import { el, fmt, fmtDate, statusBadge, warningBadge, progressBar, table, humanize, toast, ackText, ackTitle } from "./ui.js";
+import {
+  el,
+  fmt,
+  fmtDate,
+  statusBadge,
+  warningBadge,
+  progressBar,
+  table,
+  humanize,
+  toast,
+  ackText,
+  ackTitle,
+  breakable,
+} from "./ui.js";
 import { plotChannels, loadPlotly, niceName, units, StripChart } from "./charts.js";
 import { setStatus } from "./app.js";
 import { STUDY_KINDS, renderStudy } from "./studies.js";
@@ -364,12 +377,12 @@ export async function renderRun(root, id) {
                     ["Time [s]", "Limit", "Channel", "Level", "Value", "Limit value", "Reaction", "Cleared [s]", "Acknowledged"],
                     alarms.map((a) => [
                       fmt(a.time_s, 3),
-                      a.limit,
-                      a.channel,
-                      a.level,
+                      breakable(a.limit),
+                      breakable(a.channel),
+                      breakable(a.level),
                       `${fmt(a.value, 1)} ${a.unit}`,
                       a.limit_value === null ? `— (by ${a.by})` : `${a.limit_value} ${a.unit}`,
-                      a.reaction,
+                      breakable(a.reaction),
                       a.cleared_time_s === null ? "—" : fmt(a.cleared_time_s, 3),
                       el("span", { text: ackText(a), title: ackTitle(a) }),
                     ]),

@@ -19,6 +19,18 @@ export function el(tag, attrs = {}, ...children) {
   return node;
 }
 
+/** An identifier (``emergency_stop``) that may wrap after its underscores, never inside a word. */
+export function breakable(text) {
+  const span = el("span");
+  String(text ?? "—")
+    .split("_")
+    .forEach((part, i, parts) => {
+      span.append(i < parts.length - 1 ? `${part}_` : part);
+      if (i < parts.length - 1) span.append(document.createElement("wbr"));
+    });
+  return span;
+}
+
 export const $ = (sel, root = document) => root.querySelector(sel);
 export const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
 

@@ -1,7 +1,7 @@
 // Alarms and the safe state they lead to: the session's state line, the safe-state panel with its
 // reset, the page banner (the trip, or the latest active alarm) and the alarm list with its
 // acknowledgement. All of it is drawn from the server's state in the store.
-import { el, $, fmt, ackText, ackTitle } from "../ui.js";
+import { el, $, fmt, ackText, ackTitle, breakable } from "../ui.js";
 
 const COLUMNS = ["Time [s]", "Limit", "Channel", "Level", "Value", "Limit value", "Reaction", "Cleared [s]", "Acknowledged"];
 const RESET_TITLE = "Acknowledge the alarms and return from the safe state to running";
@@ -11,12 +11,12 @@ function alarmRow(x) {
     "tr",
     { class: `lvl-${x.level} ${x.acknowledged_by ? "" : "unacked"}` },
     el("td", { text: fmt(x.time_s, 3) }),
-    el("td", { text: x.limit }),
-    el("td", { text: x.channel }),
-    el("td", { text: x.level }),
+    el("td", {}, breakable(x.limit)),
+    el("td", {}, breakable(x.channel)),
+    el("td", {}, breakable(x.level)),
     el("td", { text: `${fmt(x.value, 1)} ${x.unit}` }),
     el("td", { text: x.limit_value === null ? `— (by ${x.by})` : `${x.limit_value} ${x.unit}` }),
-    el("td", { text: x.reaction }),
+    el("td", {}, breakable(x.reaction)),
     el("td", { text: x.cleared_time_s === null ? "active" : fmt(x.cleared_time_s, 3) }),
     el("td", { text: ackText(x), title: ackTitle(x) }),
   );
