@@ -218,7 +218,8 @@ def search_select(
     statement collects the matches through the trigram indexes in a ``MATERIALIZED`` CTE of ids and
     sort values (no ordered index scan can be chosen for it), sorts only them and reads the page's
     rows by id.  The caller uses it when the list's capped count says the matches are at most the
-    cap, which bounds its work; for more matches the planner's own statement is kept.
+    cap, and for more matches when :func:`probe_select` found no full page near the cursor; its work
+    is bounded by the number of matches.
     """
     key = KEYSET_SORTS[sort]
     table = RunRow.__table__  # type: ignore[attr-defined]
