@@ -131,7 +131,7 @@ def execute(
     if isinstance(config, ValidationConfig | CruiseConfig | PaperConfig):
         return _execute_study(config, on_progress=on_progress, should_cancel=should_cancel)
     if isinstance(config, SequenceConfig):
-        return _execute_sequence(config)
+        return _execute_sequence(config, on_progress=on_progress, should_cancel=should_cancel)
     if isinstance(config, ReplayConfig):
         return _execute_replay(config)
     if not isinstance(config, BenchConfig):
@@ -146,14 +146,24 @@ def execute(
     return outcome_from_simulation(simulate_bench(config, chunk_s=0.1, on_chunk=chunk, should_cancel=should_cancel))
 
 
-def _execute_sequence(config: SequenceConfig) -> RunOutcome:
+def _execute_sequence(
+    config: SequenceConfig, *, on_progress: ProgressCallback | None = None, should_cancel: CancelCheck | None = None
+) -> RunOutcome:
     """A test sequence, unpaced: the stationary-point table is part of the summary."""
     from engine_core.live.sequence import run_sequence
     from engine_core.live.summaries import SequenceSummary
 
-    session, runner = run_sequence(config)
+    session, runner = run_sequence(config, progress=on_progress, should_cancel=should_cancel)
     rows = session.rows()
-    status: RunStatus = "succeeded" if runner.state == "completed" else "tripped" if session.status == "tripped" else "failed"
+    status: RunStatus = (
+        "succeeded"
+        if runner.state == "completed"
+        else "tripped"
+        if session.status == "tripped"
+        else "cancelled"
+        if session.status == "cancelled"
+        else "failed"
+    )
     summary = SequenceSummary(
         n_samples=len(rows),
         duration_s=len(rows) * session.bench.dt_s,
@@ -165,7 +175,7 @@ def _execute_sequence(config: SequenceConfig) -> RunOutcome:
     ).model_dump()
     return RunOutcome(
         status,
-        runner.reason if status != "tripped" else session.reason,
+        session.reason if status in ("tripped", "cancelled") else runner.reason,
         rows_to_channels(rows),
         dict(CHANNEL_UNITS),
         summary,

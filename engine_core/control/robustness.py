@@ -119,8 +119,8 @@ def _notes(table: dict[str, Any], design: CruiseDesign) -> list[str]:
                 notes.append(
                     f"{sc['description']}, {CONTROLLER_LABELS.get(kind, kind)}: the throttle command moved at its "
                     f"{design.config.throttle_rate_deg_per_s:g} deg/s rate limit for {100 * r['rate_limited_fraction']:.0f} % "
-                    "of the run; the controller passes the encoder noise to the throttle and the limiter turns it into a "
-                    "slow speed wander, which is this row's deviation (not an unstable loop)."
+                    "of the run: the limiter, not the linear loop, sets this row's deviation (with encoder noise, the "
+                    "controller passes the noise to the throttle and the limiter turns it into a slow speed wander)."
                 )
     return notes
 

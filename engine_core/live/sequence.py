@@ -10,6 +10,7 @@ timers; a trip or e-stop aborts the sequence (the session goes to its safe state
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -212,13 +213,29 @@ class SequenceRunner:
             self.phase = "start"
 
 
-def run_sequence(config: SequenceConfig) -> tuple[LiveSession, SequenceRunner]:
-    """Run a sequence to its end, unpaced; the session is ended afterwards (operator stop)."""
+def run_sequence(
+    config: SequenceConfig,
+    *,
+    progress: Callable[[float, str], None] | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+) -> tuple[LiveSession, SequenceRunner]:
+    """Run a sequence to its end, unpaced; the session is ended afterwards (operator stop).
+
+    ``progress`` gets the share of steps begun and the present step after every 10 s simulated;
+    ``should_cancel``, polled as often, ends the session as cancelled.
+    """
     session = LiveSession.start(config, by="sequence")
     runner = SequenceRunner(session, list(config.sequence))
     while runner.state == "running" and session.state != "ended":
+        if should_cancel is not None and should_cancel():
+            session.stop("cancel", by="request")
+            break
         if not len(runner.advance(10_000)):
             break
+        if progress is not None:
+            n = len(runner.steps)
+            step = min(runner.index + 1, n)
+            progress(min(runner.index / n, 1.0) if n else 1.0, f"step {step} of {n}, {session.time_s:.0f} s simulated")
     if runner.state == "completed":
         session.complete(runner.reason)
     elif session.state != "ended":

@@ -93,3 +93,19 @@ def test_a_trip_aborts_the_sequence() -> None:
     assert runner.state == "aborted" and "safe" in runner.reason
     assert session.status == "tripped"
     assert session.rows()[-1, L.O_THR_CMD] == 0.0
+
+
+def test_a_batch_sequence_reports_progress_and_can_be_cancelled() -> None:
+    """Found in review: a batch sequence ran without progress (0 % until its end) and could not be cancelled.
+    Oracle: the same samples as an uncancelled run up to the cancel, and progress that only grows to 1."""
+    from engine_core.runs import execute
+
+    seen: list[float] = []
+    done = execute(sweep(), on_progress=lambda f, _msg: seen.append(f))
+    assert done.status == "succeeded" and seen and seen == sorted(seen) and seen[-1] == 1.0
+    polls = iter([False, True])  # cancelled after the first 10 s advance (the sweep takes about 16 s)
+    cut = execute(sweep(), should_cancel=lambda: next(polls, True))
+    assert cut.status == "cancelled" and "cancel" in cut.reason
+    n = len(cut.channels["time_s"])
+    assert 0 < n < len(done.channels["time_s"])
+    assert np.array_equal(cut.channels["speed_rpm"][: n - 1], done.channels["speed_rpm"][: n - 1])

@@ -1466,6 +1466,8 @@ async function tunerPanel(root, run, design) {
           side: "right",
           title: { text: "throttle change [deg]" },
           rangemode: "tozero",
+          tickmode: "auto", // its own round ticks, not the left axis's gridlines (0.2, 1.01, 1.82, ...)
+          nticks: 6,
           tickformat: ".2~f",
           showgrid: false,
         },
