@@ -30,7 +30,8 @@ tuner                       ``tune_stored_model``, ``TunerResult``, ``PointGains
 sweeps                      ``SweepConfig``, ``SweepMember``, ``SweepMemberResult``,
                             ``expand_sweep``, ``prepare_sweep``, ``run_sweep_members``,
                             ``sweep_batches``, ``sweep_batch_size``, ``sweep_summary``
-free text                   ``SingleLineText``, ``MultiLineText`` (no control characters), ``spreadsheet_safe``
+free text                   ``SingleLineText``, ``MultiLineText`` (no control characters), ``spreadsheet_safe``,
+                            ``did_you_mean``
 errors                      ``EngineCoreError``, ``ConfigError``
 ==========================  =====================================================
 
@@ -141,6 +142,7 @@ _PUBLIC: dict[str, str] = {
     "MultiLineText": "engine_core.text",
     "single_line_text": "engine_core.text",
     "spreadsheet_safe": "engine_core.text",
+    "did_you_mean": "engine_core.text",
 }
 
 __all__ = [
@@ -199,6 +201,7 @@ __all__ = [
     "check_ranges",
     "check_stored_models",
     "check_table",
+    "did_you_mean",
     "execute",
     "expand_sweep",
     "extension_of",
@@ -295,7 +298,7 @@ if TYPE_CHECKING:  # the same names, for type checkers (a test keeps both lists 
         sweep_batches,
         sweep_summary,
     )
-    from engine_core.text import MultiLineText, SingleLineText, single_line_text, spreadsheet_safe
+    from engine_core.text import MultiLineText, SingleLineText, did_you_mean, single_line_text, spreadsheet_safe
     from engine_core.units import unit_from_name
 
 

@@ -8,7 +8,6 @@ physical envelope; :func:`parse_run_config` turns any validation failure into a
 
 from __future__ import annotations
 
-import difflib
 import json
 import re
 from functools import cache
@@ -21,7 +20,7 @@ from engine_core.datasets.mapping import ChannelMapping
 from engine_core.datasets.spec import Preprocessing
 from engine_core.errors import ConfigError
 from engine_core.plant import params as P
-from engine_core.text import SingleLineText
+from engine_core.text import SingleLineText, did_you_mean
 
 #: Nyquist frequency of the fixed 1 kHz control rate [Hz].
 NYQUIST_HZ = 500.0
@@ -968,10 +967,7 @@ def config_error_from_pydantic(doc: Any, exc: pydantic.ValidationError) -> Confi
     elif err["type"] == "extra_forbidden":
         key = path.rsplit(".", 1)[-1]
         known = _fields_at(tuple(err["loc"])[:-1]) or _config_field_names()
-        close = [n for n in known if n.startswith(key + "_")][:1] or difflib.get_close_matches(
-            key, [n for n in known if n != key], n=1, cutoff=0.75
-        )
-        msg = "unknown field, not permitted" + (f"; did you mean {close[0]!r}?" if close else "")
+        msg = "unknown field, not permitted" + did_you_mean(key, known)
     else:
         pair = _PAIR_FIELDS.search(path)
         if pair:

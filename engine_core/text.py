@@ -16,8 +16,10 @@ U+202A-U+202E, U+2066-U+2069), which reorder what is displayed ("run_\u202egpj.c
 
 from __future__ import annotations
 
+import difflib
 import re
 import unicodedata
+from collections.abc import Iterable
 from typing import Annotated
 
 from pydantic import AfterValidator
@@ -80,3 +82,14 @@ def spreadsheet_safe(text: str) -> str:
 
 SingleLineText = Annotated[str, AfterValidator(single_line_text)]
 MultiLineText = Annotated[str, AfterValidator(multi_line_text)]
+
+
+def did_you_mean(key: str, known: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for an unknown field ``key`` among ``known`` field names, or ``""``.
+
+    A known name that is ``key`` plus a unit suffix wins (``inertia`` -> ``inertia_kgm2``), else the
+    closest spelling (difflib ratio >= 0.75); ``key`` itself is never suggested.
+    """
+    names = [n for n in known if n != key]
+    close = [n for n in names if n.startswith(key + "_")][:1] or difflib.get_close_matches(key, names, n=1, cutoff=0.75)
+    return f"; did you mean {close[0]!r}?" if close else ""

@@ -85,8 +85,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if outcome.status in ("succeeded", "tripped") else 1
 
 
+class PortInUse(RuntimeError):
+    """Another process listens on the port ``serve`` was given."""
+
+
 def _check_port_free(host: str, port: int) -> None:
-    """Raise ``OSError`` naming the port when another process listens on ``host:port``."""
+    """Raise :class:`PortInUse` naming the port when another process listens on ``host:port``."""
     import socket
 
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -95,7 +99,7 @@ def _check_port_free(host: str, port: int) -> None:
         try:
             s.bind((host, port))
         except OSError as exc:
-            raise OSError(exc.errno, f"port {port} on {host} is in use ({exc.strerror}); choose another with --port") from None
+            raise PortInUse(f"port {port} on {host} is in use ({exc.strerror}); choose another with --port") from None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -124,13 +128,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         _check_port_free(settings.host, settings.port)
         check_can_start(settings, Identity(Database(settings.resolved_database_url)))
         run(settings)
-    except (CannotStart, DataDirLocked, SchemaTooNew) as exc:
+    except (CannotStart, DataDirLocked, SchemaTooNew, PortInUse) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # e.g. a data directory that cannot be created or written
-        if exc.strerror and "--port" in exc.strerror:
-            print(f"error: {exc.strerror}", file=sys.stderr)
-            return 2
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"error: {exc.strerror or exc}{where}; choose a writable --data-dir", file=sys.stderr)
         return 2

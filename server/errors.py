@@ -7,7 +7,6 @@ Every error response has the body ``{"error": {"status", "code", "message", "fie
 
 from __future__ import annotations
 
-import difflib
 import errno
 import json
 import logging
@@ -22,7 +21,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.websockets import WebSocketState
 
-from engine_core import ConfigError, DatasetError, DatasetTooLarge, EngineCoreError
+from engine_core import ConfigError, DatasetError, DatasetTooLarge, EngineCoreError, did_you_mean
 
 log = logging.getLogger(__name__)
 
@@ -64,14 +63,18 @@ class Conflict(ApiError):
     status, code = 409, "conflict"
 
 
+def a_kind(kind: str) -> str:
+    """A run kind with its article, for a message: "an identification", "a bench"."""
+    return f"{'an' if kind[:1] in 'aeiou' else 'a'} {kind}"
+
+
 class WrongKind(Conflict):
     """An action on a run of a kind it does not apply to: always 409 ``wrong_kind`` on field ``kind``."""
 
     code = "wrong_kind"
 
     def __init__(self, run_id: str, kind: str, wanted: str) -> None:
-        article = "an" if kind[:1] in "aeiou" else "a"
-        super().__init__(f"run {run_id} is {article} {kind} run; this applies to {wanted} runs only", field="kind")
+        super().__init__(f"run {run_id} is {a_kind(kind)} run; this applies to {wanted} runs only", field="kind")
         self.kind = kind
 
 
@@ -177,9 +180,7 @@ def _suggestion(request: Request, loc: tuple[Any, ...]) -> str:
                 continue  # an item of a list: the list's own model stands
             return ""
         model = inner
-    key, known = str(loc[-1]), [n for n in model.model_fields if n != str(loc[-1])]
-    close = [n for n in known if n.startswith(key + "_")][:1] or difflib.get_close_matches(key, known, n=1, cutoff=0.75)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    return did_you_mean(str(loc[-1]), model.model_fields)
 
 
 def install_error_handlers(app: FastAPI) -> None:

@@ -30,7 +30,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from engine_core import CHANNEL_UNITS, CHANNELS
 from server.connlimits import stream_slot
-from server.errors import ApiError, Unauthorized, websocket_refusal
+from server.errors import ApiError, Unauthorized, a_kind, websocket_refusal
 from server.permissions import authenticate, require
 from server.query_params import split_channels, unknown_query
 from server.services import RunService
@@ -59,7 +59,7 @@ async def stream(websocket: WebSocket, run_id: str, channels: str | None = None)
             websocket,
             422,
             "invalid",
-            f"a {run.kind} run streams its progress, not signals; read /api/runs/{run_id}/signals once it has ended",
+            f"{a_kind(run.kind)} run streams its progress, not signals; read /api/runs/{run_id}/signals once it has ended",
             "channels",
         )
         return
